@@ -1,0 +1,32 @@
+"""Controllers behind one contract (see base.py): none, mrac, dmrac, dnac.
+
+Use :func:`make_controller` to build one by name from a parameter table (the
+``[controller.<name>]`` section of config.toml); unknown or bad keys raise
+``ValueError`` naming the key, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+from .base import CommonParams, ControllerBase
+from .none import NoneController
+
+__all__ = ["CommonParams", "ControllerBase", "make_controller", "CONTROLLER_NAMES"]
+
+CONTROLLER_NAMES = ("none",)
+
+
+def make_controller(name: str, params: dict | None = None, *, authority: float = 0.2,
+                    max_dt_s: float = 0.05, seed: int = 0, lockstep: bool = False) -> ControllerBase:
+    """Build the controller ``name`` with ``params`` (its own section's keys).
+
+    authority: output clamp [normalized torque]; max_dt_s: adaptation dt bound [s];
+    seed: RNG seed for random inner weights; lockstep: True makes background
+    training deterministic (the step at the apply deadline waits for the trainer).
+    """
+    common = CommonParams(authority=authority, max_dt_s=max_dt_s)
+    params = dict(params or {})
+    if name == "none":
+        if params:
+            raise ValueError(f"controller.none: unknown key(s) {sorted(params)}; 'none' takes no parameters")
+        return NoneController(common)
+    raise ValueError(f"controller name {name!r}: must be one of {', '.join(CONTROLLER_NAMES)}")

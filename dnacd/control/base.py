@@ -1,0 +1,174 @@
+"""The one contract every controller obeys.
+
+A controller is a small pure object: no I/O, no asyncio, no MAVLink. The daemon
+(or a test, or the evaluation) calls :meth:`Controller.update` once per ATTITUDE
+sample and gets back the *added* torque to send to the autopilot.
+
+Inputs of ``update`` (all per axis ``[roll, pitch]``):
+
+- ``t_us``: FCU time of the sample [us] (the autopilot's clock, never wall time).
+- ``x``: attitude [rad].
+- ``x_dot``: Euler-angle rates [rad/s] (not body rates).
+- ``x_d``: attitude target [rad].
+- ``x_d_dot``: attitude-target rate [rad/s].
+- ``u_total``: total torque the autopilot applied at the last step (its PID
+  output plus our added torque) [normalized torque, -1..1].
+
+Output: the added torque ``[tau_roll, tau_pitch]`` [normalized torque], always
+finite and always within ``[-authority, authority]``.
+
+Other members:
+
+- ``reset()``: back to the initial state (same seed -> same run).
+- ``snapshot()``: a flat dict of floats/ints for telemetry and status (cheap).
+- ``fault``: True while the last update saw NaN/Inf in inputs, weights or
+  output (the output was then zero). Clears on the next good update.
+- ``health()``: a dict with the trainer's state, for the watchdog
+  (``trainer_alive``, ``trainer_busy_s``); controllers without a trainer report
+  it alive and idle.
+- ``close()``: releases background resources (trainer worker).
+
+Safety that every controller gets from :class:`ControllerBase`:
+
+- the output is clamped to ``authority``;
+- a non-finite input or output sets ``fault`` and yields zero;
+- a step whose ``dt`` (from ``t_us``) is <= 0 or > ``max_dt_s`` skips the
+  adaptation (the output is still computed, from the frozen state), because an
+  adaptive law integrated over a gap or a clock reset is meaningless.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class CommonParams:
+    """Parameters every controller shares.
+
+    authority: output clamp per axis [normalized torque], 0 < authority <= 1.
+    max_dt_s: largest step [s] over which the adaptation is integrated.
+    """
+
+    authority: float = 0.2
+    max_dt_s: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.authority <= 1.0):
+            raise ValueError(f"authority={self.authority!r}: must be in (0, 1]")
+        if not (0.0 < self.max_dt_s <= 1.0):
+            raise ValueError(f"max_dt_s={self.max_dt_s!r}: must be in (0, 1] s")
+
+
+_ZERO2 = np.zeros(2)
+
+
+class ControllerBase(ABC):
+    """Implements the safety shell of the contract; subclasses write ``_step``.
+
+    ``_step(dt_s, adapt, x, x_dot, x_d, x_d_dot, u_total)`` returns the raw
+    added torque (2,) [normalized]; ``adapt`` is False when dt is out of range.
+    """
+
+    name: str = "base"
+
+    def __init__(self, common: CommonParams | None = None) -> None:
+        self.common = common or CommonParams()
+        self._last_t_us: int | None = None
+        self.fault = False
+        self.fault_count = 0
+        self.skipped_dt_count = 0
+        self.steps = 0
+        self._last_out = np.zeros(2)
+
+    # -- contract -----------------------------------------------------------
+    def update(self, t_us: int, x, x_dot, x_d, x_d_dot, u_total) -> np.ndarray:
+        """One control step. Returns the added torque (2,) [normalized torque]."""
+        x = np.asarray(x, dtype=float)
+        x_dot = np.asarray(x_dot, dtype=float)
+        x_d = np.asarray(x_d, dtype=float)
+        x_d_dot = np.asarray(x_d_dot, dtype=float)
+        u_total = np.asarray(u_total, dtype=float)
+        # One sum catches NaN and Inf in any input (NaN and Inf propagate).
+        s = float(x.sum() + x_dot.sum() + x_d.sum() + x_d_dot.sum() + u_total.sum())
+        if not math.isfinite(s) or x.shape != (2,) or u_total.shape != (2,):
+            return self._faulted()
+        if self._last_t_us is None:
+            dt_s = 0.0
+        else:
+            dt_s = (int(t_us) - self._last_t_us) * 1e-6
+        # A backwards clock (reboot) re-bases time; the step does not adapt.
+        self._last_t_us = int(t_us)
+        adapt = 0.0 < dt_s <= self.common.max_dt_s
+        if not adapt and self.steps > 0:
+            self.skipped_dt_count += 1
+        self.steps += 1
+        try:
+            u = self._step(dt_s, adapt, x, x_dot, x_d, x_d_dot, u_total)
+        except FloatingPointError:
+            return self._faulted()
+        a = self.common.authority
+        u0 = float(u[0])
+        u1 = float(u[1])
+        if not (math.isfinite(u0) and math.isfinite(u1)) or not self._weights_finite():
+            return self._faulted()
+        self.fault = False
+        out = self._last_out
+        out[0] = a if u0 > a else (-a if u0 < -a else u0)
+        out[1] = a if u1 > a else (-a if u1 < -a else u1)
+        return out.copy()
+
+    def reset(self) -> None:
+        """Back to the initial state."""
+        self._last_t_us = None
+        self.fault = False
+        self.fault_count = 0
+        self.skipped_dt_count = 0
+        self.steps = 0
+        self._last_out = np.zeros(2)
+        self._reset()
+
+    def snapshot(self) -> dict:
+        """Flat dict of numbers for telemetry/status."""
+        d = {
+            "steps": self.steps,
+            "fault": bool(self.fault),
+            "fault_count": self.fault_count,
+            "skipped_dt_count": self.skipped_dt_count,
+        }
+        d.update(self._snapshot())
+        return d
+
+    def health(self) -> dict:
+        """Trainer state for the watchdog."""
+        return {"trainer_alive": True, "trainer_busy_s": 0.0, "trainer_cycles": 0}
+
+    def close(self) -> None:
+        """Release background resources."""
+
+    # -- for subclasses -----------------------------------------------------
+    @abstractmethod
+    def _step(self, dt_s, adapt, x, x_dot, x_d, x_d_dot, u_total) -> np.ndarray: ...
+
+    def _reset(self) -> None: ...
+
+    def _snapshot(self) -> dict:
+        return {}
+
+    def _weights_finite(self) -> bool:
+        return True
+
+    def _recover(self) -> None:
+        """Called on a fault; subclasses reset adaptive state that went non-finite."""
+
+    # -- internals ----------------------------------------------------------
+    def _faulted(self) -> np.ndarray:
+        self.fault = True
+        self.fault_count += 1
+        if not self._weights_finite():
+            self._recover()
+        return _ZERO2.copy()

@@ -1,0 +1,1 @@
+"""sim_link: a scripted, physics-based MAVLink fake vehicle (autopilot + quadrotor)."""
