@@ -1,0 +1,92 @@
+"""MAVLink 2 codec for sim_link: pymavlink's generated classes, no mavutil.
+
+Contract:
+
+- :class:`Encoder` turns message objects (built with ``Encoder.mav.<name>_encode``)
+  into MAVLink 2 frames (bytes) from system 1 component 1, keeping the sequence
+  number. It never does I/O.
+- :class:`Decoder` turns a byte stream (UDP datagrams or serial chunks, in any
+  split) into messages. It never raises on bad input: frames with a bad CRC,
+  bad prefix bytes or unknown ids are counted in ``bad_frames`` and skipped.
+
+Both wrap ``pymavlink.dialects.v20.common.MAVLink`` (the common dialect).
+"""
+
+from __future__ import annotations
+
+from pymavlink.dialects.v20 import common as mavlink
+
+SYSTEM_ID = 1
+COMPONENT_ID = 1
+
+
+class _Sink:
+    """A file-like object that keeps the last frame pymavlink wrote."""
+
+    __slots__ = ("frame",)
+
+    def __init__(self) -> None:
+        self.frame = b""
+
+    def write(self, buf: bytes) -> None:
+        self.frame = bytes(buf)
+
+
+class Encoder:
+    """Encodes messages into MAVLink 2 frames from ``(system, component)``."""
+
+    def __init__(self, system: int = SYSTEM_ID, component: int = COMPONENT_ID) -> None:
+        self._sink = _Sink()
+        self.mav = mavlink.MAVLink(self._sink, srcSystem=system, srcComponent=component)
+        self.mav.robust_parsing = True
+
+    def frame(self, msg: mavlink.MAVLink_message) -> bytes:
+        """One complete MAVLink 2 frame for ``msg`` (advances the sequence number)."""
+        self.mav.send(msg)
+        return self._sink.frame
+
+
+class Decoder:
+    """Incremental MAVLink parser that counts and skips bad frames."""
+
+    def __init__(self) -> None:
+        self.mav = mavlink.MAVLink(None)
+        # robust_parsing: bad bytes come back as MAVLink_bad_data instead of raising.
+        self.mav.robust_parsing = True
+        self.bad_frames = 0
+        self.messages = 0
+
+    def feed(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        """Good messages contained in ``data`` (plus any bytes buffered before)."""
+        try:
+            msgs = self.mav.parse_buffer(data)
+        except Exception:  # noqa: BLE001 - a parser bug must not kill the vehicle
+            self.bad_frames += 1
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            return []
+        if not msgs:
+            return []
+        good = []
+        for m in msgs:
+            if isinstance(m, mavlink.MAVLink_bad_data) or m.get_type() == "BAD_DATA":
+                self.bad_frames += 1
+            else:
+                self.messages += 1
+                good.append(m)
+        return good
+
+
+def msg_id(name: str) -> int:
+    """MAVLink message id of message ``name`` (e.g. "ATTITUDE"); ValueError if unknown."""
+    key = "MAVLINK_MSG_ID_" + name.upper()
+    try:
+        return getattr(mavlink, key)
+    except AttributeError:
+        raise ValueError(f"unknown MAVLink message name {name!r}") from None
+
+
+def msg_name(mid: int) -> str | None:
+    """Message name of id ``mid`` or None if the common dialect does not know it."""
+    cls = mavlink.mavlink_map.get(int(mid))
+    return None if cls is None else cls.msgname
