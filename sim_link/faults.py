@@ -15,8 +15,9 @@ each tick, in the order the faults are listed:
 
 - ``messages(t_s, msgs)`` -> msgs: message objects about to be encoded (may drop
   or edit them; only ``stream_stop`` and ``bad_value`` do).
-- ``packets(t_s, direction, items)`` -> items: ``items`` is a list of
-  ``(release_t_s, frame_bytes)`` for direction "tx" (vehicle to peer) or "rx"
+- ``packets(t_s, direction, items)`` -> items: ``items`` is a list of tuples
+  ``(release_t_s, frame_bytes, *tags)`` (tags are the server's, kept as they
+  are, or set to None by a fault that corrupts the frame) for direction "tx" (vehicle to peer) or "rx"
   (peer to vehicle); the fault may drop, delay (raise release_t_s), duplicate,
   reorder or corrupt them. Called every tick, even with no items, so held
   frames are released. Random choices come from the fault's own seeded RNG:
@@ -108,7 +109,7 @@ class Fault:
         return False
 
     def describe(self) -> dict:
-        d = {"type": self.TYPE, "start_s": self.start_s, "end_s": self.end_s}
+        d = {"type": self.TYPE, "start_s": self.start_s, "end_s": None if math.isinf(self.end_s) else self.end_s}
         d.update({k: getattr(self, k) for k in self.PARAMS})
         return d
 
@@ -176,9 +177,9 @@ class Latency(_PacketFault):
         if not self.applies(t_s, direction):
             return items
         out = []
-        for rel, frame in items:
+        for it in items:
             d = self.delay_ms + (self.rng.uniform(0.0, self.jitter_ms) if self.jitter_ms else 0.0)
-            out.append((rel + d / 1000.0, frame))
+            out.append((it[0] + d / 1000.0,) + it[1:])
         return out
 
 
@@ -258,13 +259,16 @@ class Corrupt(_PacketFault):
             return items
         p = self.pct / 100.0
         out = []
-        for rel, frame in items:
+        for it in items:
+            frame = it[1]
             if frame and self.rng.random() < p:
                 b = bytearray(frame)
                 for _ in range(self.nbytes):
                     b[self.rng.randrange(len(b))] ^= self.rng.randrange(1, 256)
-                frame = bytes(b)
-            out.append((rel, frame))
+                # A third element (the server's tag for the frame) becomes None:
+                # the frame no longer says what it is.
+                it = (it[0], bytes(b)) + ((None,) * len(it[2:]))
+            out.append(it)
         return out
 
 

@@ -11,7 +11,7 @@ Endpoint strings (agreed across the team, see docs):
   control.
 
 Contract of every transport: ``await open()``; ``send(frame)`` writes one
-MAVLink frame to every current peer (never blocks; a frame that cannot be
+MAVLink frame (or several back to back, ``send_batch``) to every current peer (never blocks; a frame that cannot be
 written now is dropped and counted in ``stats["tx_dropped"]``, like a radio);
 received bytes are handed to ``on_data(data, peer)`` as they arrive;
 ``has_peer()`` says whether anybody is there to send to; ``close()``.
@@ -29,6 +29,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
+MAX_DATAGRAM = 1200  # [bytes] frames of one tick packed into one UDP datagram up to this
 PEER_TIMEOUT_S = 5.0  # udpin: a peer silent for longer stops getting packets [s, wall]
 
 
@@ -100,6 +101,21 @@ class Transport:
 
     def send(self, frame: bytes) -> None:  # pragma: no cover - interface
         raise NotImplementedError
+
+    def send_batch(self, frames: list[bytes]) -> None:
+        """Send several frames at once; UDP packs them into as few datagrams
+        as fit ``MAX_DATAGRAM`` bytes (as PX4 does), serial writes them back to back."""
+        buf = b""
+        for f in frames:
+            if buf and len(buf) + len(f) > MAX_DATAGRAM:
+                self._send_packed(buf, 1)
+                buf = b""
+            buf += f
+        if buf:
+            self._send_packed(buf, 1)
+
+    def _send_packed(self, buf: bytes, nframes: int) -> None:
+        self.send(buf)
 
     def has_peer(self) -> bool:  # pragma: no cover - interface
         raise NotImplementedError
