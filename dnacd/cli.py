@@ -96,10 +96,7 @@ def _control_section(args: argparse.Namespace) -> dict:
 
     path = _config_path(args)
     if path is None:
-        path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                            "config.toml")
-        if not os.path.exists(path):
-            return {}
+        return {}  # the embedded default: socket_path "" (dnacd.paths rules)
     try:
         with open(path, "rb") as fh:
             data = tomllib.load(fh)

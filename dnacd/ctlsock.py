@@ -125,21 +125,36 @@ def _socket_alive(path: str, timeout_s: float = 0.5) -> bool:
     return True
 
 
+def _config_allow_debug(daemon: Any) -> bool:
+    """``[control] allow_debug`` from the daemon's config, False if absent."""
+    for attr in ("config", "cfg"):
+        cfg = getattr(daemon, attr, None)
+        try:
+            return getattr(cfg, "control").get("allow_debug", False) is True
+        except AttributeError:
+            continue
+    return False
+
+
 class ControlServer:
     """JSON-lines control server bound to ``path`` with permissions ``mode``.
 
     daemon: object with status(), operator_cut(reason), operator_resume(),
     request_stop() (see dnacd.daemon.Daemon); an optional debug_stall(seconds)
     replaces the built-in blocking sleep.
+    allow_debug: enables ``debug_stall``. None (the default) reads
+    ``daemon.config.control["allow_debug"]`` (config ``[control] allow_debug``,
+    bool, default false) so the daemon need not pass it; False/True force it.
+    mode: ``[control] socket_mode`` ("0660" style string or int).
     """
 
-    def __init__(self, path: str, mode: "str | int", daemon: Any, *, allow_debug: bool = False,
+    def __init__(self, path: str, mode: "str | int", daemon: Any, *, allow_debug: bool | None = None,
                  max_line: int = MAX_LINE, idle_timeout_s: float = 10.0,
                  write_timeout_s: float = 2.0, max_clients: int = 8) -> None:
         self.path = path
         self.mode = parse_mode(mode)
         self.daemon = daemon
-        self.allow_debug = bool(allow_debug)
+        self.allow_debug = _config_allow_debug(daemon) if allow_debug is None else bool(allow_debug)
         self.max_line = int(max_line)
         self.idle_timeout_s = float(idle_timeout_s)
         self.write_timeout_s = float(write_timeout_s)
@@ -250,6 +265,7 @@ class ControlServer:
                 self.stats["errors"] += 1
                 await self._send(writer, {"ok": False, "error":
                                           f"request line too long (> {self.max_line} bytes)"})
+                await self._discard(reader, writer)
                 return
             try:
                 chunk = await asyncio.wait_for(reader.read(65536), self.idle_timeout_s)
@@ -267,6 +283,25 @@ class ControlServer:
                     await self._send(writer, self.handle_line(bytes(buf)))
                 return
             buf += chunk
+
+    async def _discard(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        """Swallow what the peer is still sending (bounded), so that closing does
+        not reset the connection before it has read our error reply."""
+        try:
+            if writer.can_write_eof():
+                writer.write_eof()
+            budget = 16 * self.max_line
+            deadline = time.monotonic() + 1.0
+            while budget > 0:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return
+                chunk = await asyncio.wait_for(reader.read(65536), remaining)
+                if not chunk:
+                    return
+                budget -= len(chunk)
+        except (asyncio.TimeoutError, ConnectionError, OSError):
+            return
 
     async def _send(self, writer: asyncio.StreamWriter, reply: dict) -> bool:
         try:
