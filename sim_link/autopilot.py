@@ -1,0 +1,210 @@
+"""The autopilot inside the vehicle: a ROSflight-like cascade.
+
+trajectory -> position P -> velocity PID -> attitude target (roll, pitch, yaw,
+thrust) -> attitude PID ("angle mode": P on angle, D on the gyro rate, optional
+I) -> normalized torques, plus the companion's offsets, -> mixer.
+
+The offset contract (DESIGN.md): offsets [normalized torque] are added to the
+roll/pitch PID output before the mixer, clamped per axis to
+``offset_authority``, and dropped to zero when the last one is older than
+``offset_timeout_s`` of sim (FCU) time, or while disarmed. A non-finite
+offset is rejected (not stored), so it times out like a missing one.
+
+Pure: no I/O, no clock; :class:`Autopilot.tick` is called once per control
+period with the sensor values and the setpoint.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+
+class AutopilotError(ValueError):
+    """Bad autopilot parameter (the message names the key and value)."""
+
+
+@dataclass
+class AutopilotParams:
+    """Gains and limits; units in the names (see sim_link/vehicles/*.toml)."""
+
+    roll_p: float = 1.8  # [normalized torque / rad]
+    roll_i: float = 0.0  # [normalized torque / (rad s)]
+    roll_d: float = 0.24  # [normalized torque / (rad/s)]
+    pitch_p: float = 1.8
+    pitch_i: float = 0.0
+    pitch_d: float = 0.24
+    yaw_p: float = 1.2
+    yaw_i: float = 0.0
+    yaw_d: float = 0.5
+    integrator_limit: float = 0.1  # |I output| [normalized torque]
+    pos_p: tuple = (1.2, 1.2, 1.5)  # [1/s]
+    vel_max_mps: float = 3.0
+    vel_p: tuple = (2.2, 2.2, 3.0)  # [1/s]
+    vel_i: tuple = (0.4, 0.4, 1.0)  # [1/s^2]
+    vel_d: tuple = (0.0, 0.0, 0.0)  # [-]
+    acc_max_mps2: float = 6.0
+    tilt_max_rad: float = 0.6
+    nominal_mass_kg: float = 1.8
+    offset_authority: float = 0.3  # [normalized torque]
+    offset_timeout_s: float = 0.1  # [s] of FCU time
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "[autopilot]") -> "AutopilotParams":
+        """Build from a TOML table; unknown keys and bad values raise AutopilotError."""
+        names = {f.name: f for f in fields(cls)}
+        kw = {}
+        for k, v in d.items():
+            if k not in names:
+                raise AutopilotError(f"{where}: unknown key {k!r} (allowed: {sorted(names)})")
+            default = names[k].default
+            if isinstance(default, tuple):
+                if not (isinstance(v, (list, tuple)) and len(v) == 3
+                        and all(isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) and a >= 0 for a in v)):
+                    raise AutopilotError(f"{where}: {k}={v!r}: expected a list of 3 finite numbers >= 0")
+                kw[k] = tuple(float(a) for a in v)
+            else:
+                if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
+                    raise AutopilotError(f"{where}: {k}={v!r}: expected a finite number >= 0")
+                kw[k] = float(v)
+        p = cls(**kw)
+        if not (0.0 <= p.offset_authority <= 1.0):
+            raise AutopilotError(f"{where}: offset_authority={p.offset_authority!r}: must be in [0, 1]")
+        if not (p.offset_timeout_s > 0.0):
+            raise AutopilotError(f"{where}: offset_timeout_s={p.offset_timeout_s!r}: must be > 0")
+        if not (0.0 < p.tilt_max_rad < 1.5):
+            raise AutopilotError(f"{where}: tilt_max_rad={p.tilt_max_rad!r}: must be in (0, 1.5)")
+        if not (p.nominal_mass_kg > 0.0):
+            raise AutopilotError(f"{where}: nominal_mass_kg={p.nominal_mass_kg!r}: must be > 0")
+        return p
+
+
+def _clamp(v: float, lim: float) -> float:
+    return -lim if v < -lim else (lim if v > lim else v)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class Autopilot:
+    """The cascade with its integrators and the offset state.
+
+    ``tick(t_s, dt_s, pos, vel, rpy_est, gyro, setpoint)`` runs once per
+    control period and returns nothing; the results are attributes:
+    ``att_target`` (roll, pitch, yaw) [rad], ``rate_target`` (p, q, r) [rad/s]
+    (feed-forward body rates of the moving target), ``thrust_n`` [N] and
+    ``thrust_norm`` [0..1 of total max thrust], ``torque_pid`` (3,) and
+    ``torque_total`` (3,) [normalized torque], ``offset_applied`` (2,).
+    """
+
+    def __init__(self, params: AutopilotParams, gravity_mps2: float, thrust_max_total_n: float) -> None:
+        self.p = params
+        self.g = gravity_mps2
+        self.tmax = thrust_max_total_n
+        self.armed = True
+        self.reset()
+
+    def reset(self) -> None:
+        self.vel_int = [0.0, 0.0, 0.0]
+        self.att_int = [0.0, 0.0, 0.0]
+        self.prev_ev = None
+        self.prev_target = None
+        self.offset_raw = (0.0, 0.0)
+        self.offset_t_s = -math.inf
+        self.offsets_received = 0
+        self.offsets_rejected = 0
+        self.att_target = (0.0, 0.0, 0.0)
+        self.rate_target = (0.0, 0.0, 0.0)
+        self.thrust_n = self.p.nominal_mass_kg * self.g
+        self.thrust_norm = self.thrust_n / self.tmax
+        self.torque_pid = (0.0, 0.0, 0.0)
+        self.torque_total = (0.0, 0.0, 0.0)
+        self.offset_applied = (0.0, 0.0)
+        self.vel_cmd = (0.0, 0.0, 0.0)
+
+    # ---- offsets
+
+    def set_offset(self, t_s: float, tau_roll: float, tau_pitch: float) -> bool:
+        """An offset [normalized torque] arrived at sim time t_s [s].
+        Returns False (and stores nothing) if it is not finite."""
+        if not (math.isfinite(tau_roll) and math.isfinite(tau_pitch)):
+            self.offsets_rejected += 1
+            return False
+        self.offset_raw = (float(tau_roll), float(tau_pitch))
+        self.offset_t_s = t_s
+        self.offsets_received += 1
+        return True
+
+    def current_offset(self, t_s: float) -> tuple[float, float]:
+        """The offset that would be applied at t_s: clamped, timed out, zero if disarmed."""
+        if not self.armed or (t_s - self.offset_t_s) > self.p.offset_timeout_s + 1e-9:
+            return (0.0, 0.0)
+        a = self.p.offset_authority
+        return (_clamp(self.offset_raw[0], a), _clamp(self.offset_raw[1], a))
+
+    # ---- the cascade
+
+    def outer(self, dt: float, pos, vel, yaw_est: float, sp: dict) -> None:
+        """Position P -> velocity PID -> attitude/thrust target."""
+        p = self.p
+        pd, vd, ad = sp["pos_ned"], sp["vel_ned"], sp["acc_ned"]
+        vc = [vd[i] + p.pos_p[i] * (pd[i] - pos[i]) for i in range(3)]
+        h = math.hypot(vc[0], vc[1])
+        if h > p.vel_max_mps:
+            vc[0] *= p.vel_max_mps / h
+            vc[1] *= p.vel_max_mps / h
+        vc[2] = _clamp(vc[2], p.vel_max_mps)
+        self.vel_cmd = tuple(vc)
+        ev = [vc[i] - vel[i] for i in range(3)]
+        dev = [0.0, 0.0, 0.0] if self.prev_ev is None or dt <= 0 else [(ev[i] - self.prev_ev[i]) / dt for i in range(3)]
+        self.prev_ev = ev
+        acc = [0.0, 0.0, 0.0]
+        for i in range(3):
+            self.vel_int[i] = _clamp(self.vel_int[i] + ev[i] * dt, 2.0)  # [m/s s] anti-windup
+            acc[i] = ad[i] + p.vel_p[i] * ev[i] + p.vel_i[i] * self.vel_int[i] + p.vel_d[i] * dev[i]
+        h = math.hypot(acc[0], acc[1])
+        if h > p.acc_max_mps2:
+            acc[0] *= p.acc_max_mps2 / h
+            acc[1] *= p.acc_max_mps2 / h
+        # Specific force the rotors must produce (NED): f = a - g.
+        fn, fe, fd = acc[0], acc[1], min(acc[2] - self.g, -0.2 * self.g)
+        yaw_d = sp["yaw"]
+        cy, sy = math.cos(yaw_d), math.sin(yaw_d)
+        ax = cy * fn + sy * fe  # heading frame, forward
+        ay = -sy * fn + cy * fe  # heading frame, right
+        pitch_d = _clamp(math.atan2(-ax, -fd), p.tilt_max_rad)
+        roll_d = _clamp(math.atan2(ay, math.hypot(ax, fd)), p.tilt_max_rad)
+        self.thrust_n = min(p.nominal_mass_kg * math.sqrt(fn * fn + fe * fe + fd * fd), self.tmax)
+        self.thrust_norm = self.thrust_n / self.tmax
+        tgt = (roll_d, pitch_d, yaw_d)
+        if self.prev_target is not None and dt > 0:
+            # Feed-forward body rates of the moving target (kinematic map of its Euler rates).
+            dr = (tgt[0] - self.prev_target[0]) / dt
+            dp = (tgt[1] - self.prev_target[1]) / dt
+            dy = _wrap(tgt[2] - self.prev_target[2]) / dt
+            sr, cr = math.sin(roll_d), math.cos(roll_d)
+            sp_, cp = math.sin(pitch_d), math.cos(pitch_d)
+            self.rate_target = (dr - sp_ * dy, cr * dp + sr * cp * dy, -sr * dp + cr * cp * dy)
+        self.prev_target = tgt
+        self.att_target = tgt
+
+    def inner(self, t_s: float, dt: float, rpy_est, gyro) -> None:
+        """Attitude PID on the current target, plus the offset -> torques."""
+        p = self.p
+        tr, tp, ty = self.att_target
+        er = tr - rpy_est[0]
+        ep = tp - rpy_est[1]
+        ey = _wrap(ty - rpy_est[2])
+        lim = p.integrator_limit
+        gains = ((p.roll_p, p.roll_i, p.roll_d), (p.pitch_p, p.pitch_i, p.pitch_d), (p.yaw_p, p.yaw_i, p.yaw_d))
+        out = []
+        for i, (e, w) in enumerate(((er, gyro[0]), (ep, gyro[1]), (ey, gyro[2]))):
+            kp, ki, kd = gains[i]
+            if ki > 0.0:
+                self.att_int[i] = _clamp(self.att_int[i] + ki * e * dt, lim)
+            out.append(_clamp(kp * e + self.att_int[i] - kd * w, 1.0))
+        self.torque_pid = (out[0], out[1], out[2])
+        off = self.current_offset(t_s)
+        self.offset_applied = off
+        self.torque_total = (_clamp(out[0] + off[0], 1.0), _clamp(out[1] + off[1], 1.0), out[2])

@@ -1,0 +1,301 @@
+"""The simulated vehicle: physics + autopilot + disturbances + trajectory.
+
+No I/O and no clock: the MAVLink side (sim_link.server) calls
+``advance(1 / control_rate_hz)`` per control tick, ``sample()`` for what the
+FCU reports, ``set_offset()`` when a SET_ACTUATOR_CONTROL_TARGET arrives, and
+``truth()`` for the ground-truth row.
+
+Timing of one control tick k (period h = 1 / control_rate_hz, at t_k = k h):
+
+1. On reaching t_k the FCU samples its sensors (true state + noise), runs the
+   position/velocity loops and sets the attitude target for [t_k, t_k+1).
+   ``sample()`` now reports the state at t_k, that target, and the torques
+   that were applied over the previous interval [t_k-1, t_k).
+2. An offset may arrive (``set_offset``) while the sim time is t_k.
+3. ``advance`` starts the interval: the attitude PID runs on the sensors of
+   t_k, the current offset (clamped, timed out) is added, the mixer sets the
+   motor commands, and the physics integrates to t_k+1 with a fixed internal
+   step (1 / physics_rate_hz, RK4).
+
+Disarmed (``set_armed(False)``): the autopilot ignores offsets; the physics
+and the PID keep flying so a run can continue (a real FCU would stop the
+motors; a fake that falls out of the sky ends the test, which is not useful).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim_link import disturbances as dist
+from sim_link.autopilot import Autopilot, AutopilotParams
+from sim_link.physics import QuadPhysics, euler_to_quat, load_vehicle, quat_to_euler, quat_to_rot
+from sim_link.scenario import Scenario, load_scenario
+from sim_link.trajectories import make_trajectory
+
+
+@dataclass(frozen=True)
+class Sample:
+    """What the FCU reports at ``t_s`` (see the module docstring for timing).
+
+    roll, pitch, yaw [rad]: the FCU's attitude estimate (true + estimate noise).
+    p, q, r [rad/s]: gyro (true body rates + noise).
+    q_target (w, x, y, z): attitude target; rate_target (p, q, r) [rad/s]:
+    feed-forward body rates of the target; thrust_target [0..1 of max thrust].
+    torque_total (3,): PID + offset actually applied over the last interval
+    [normalized torque]; torque_pid (3,); offset_applied (2,).
+    pos_ned (3,) [m], vel_ned (3,) [m/s]: the FCU's position estimate (true).
+    """
+
+    t_s: float
+    roll: float
+    pitch: float
+    yaw: float
+    p: float
+    q: float
+    r: float
+    q_target: tuple
+    rate_target: tuple
+    thrust_target: float
+    torque_total: tuple
+    torque_pid: tuple
+    offset_applied: tuple
+    pos_ned: tuple
+    vel_ned: tuple
+    armed: bool
+
+
+class Sim:
+    """One simulated flight of a scenario. ``seed`` overrides the scenario's."""
+
+    def __init__(self, scn: Scenario | str, seed: int | None = None) -> None:
+        if isinstance(scn, str):
+            scn = load_scenario(scn)
+        self.scn = scn
+        self.seed = scn.seed if seed is None else int(seed)
+        self.vp = load_vehicle(scn.vehicle)
+        self.dt = 1.0 / scn.physics_rate_hz
+        self.steps_per_tick = int(round(scn.physics_rate_hz / scn.control_rate_hz))
+        self.tick_s = self.steps_per_tick * self.dt
+        self.traj = make_trajectory(scn.trajectory)
+        self.ap = Autopilot(AutopilotParams.from_dict({**self.vp.autopilot, **scn.autopilot}),
+                            self.vp.gravity_mps2, 4.0 * self.vp.thrust_max_n)
+        self.ap.armed = scn.armed
+        self.phys = QuadPhysics(self.vp)
+        self.state = dist.VehicleState()
+        # One child generator per disturbance: adding one never changes another's draws.
+        root = np.random.SeedSequence(self.seed)
+        self.dists: list[tuple] = []  # (spec, instance)
+        for spec, ss in zip(scn.disturbances, root.spawn(len(scn.disturbances))):
+            inst = dist.DISTURBANCES[spec.type](spec.params, self.vp, np.random.default_rng(ss))
+            if inst.coupled:
+                inst.index = self.phys.add_coupled(inst)
+                inst.phys = self.phys
+            self.dists.append((spec, inst))
+        sp0 = self.traj.update(0.0)
+        init = scn.initial
+        self.phys.reset(
+            pos_ned=init.get("pos_ned", sp0["pos_ned"]),
+            vel_ned=init.get("vel_ned", (0.0, 0.0, 0.0)),
+            rpy=init.get("rpy_rad", (0.0, 0.0, sp0["yaw"])),
+        )
+        self.step_i = 0
+        self._dist_out: dict[str, dict] = {}
+        self._f_ext = (0.0, 0.0, 0.0)
+        self._tau_ext = (0.0, 0.0, 0.0)
+        self._motor_scale = (1.0, 1.0, 1.0, 1.0)
+        self._att_noise = (0.0, 0.0, 0.0)
+        self._gyro_noise = (0.0, 0.0, 0.0)
+        self._pending_inner = False
+        self._update_state(self.dt)
+        self._update_disturbances(0.0, sensor_tick=True)
+        self._on_tick()
+
+    # ---------------------------------------------------------------- API
+
+    @property
+    def t_s(self) -> float:
+        """Simulated FCU time since boot [s] (an exact multiple of the physics step)."""
+        return self.step_i * self.dt
+
+    @property
+    def armed(self) -> bool:
+        return self.ap.armed
+
+    def set_armed(self, flag: bool) -> None:
+        """Arm/disarm; disarmed, offsets are ignored (see module docstring)."""
+        self.ap.armed = bool(flag)
+
+    def set_offset(self, tau_roll: float, tau_pitch: float) -> bool:
+        """An offset arrived now [normalized torque]; False if rejected (non-finite)."""
+        return self.ap.set_offset(self.t_s, tau_roll, tau_pitch)
+
+    def advance(self, dt_s: float) -> None:
+        """Integrate physics + autopilot over dt_s [s] (rounded to whole physics steps)."""
+        n = int(round(dt_s / self.dt))
+        for _ in range(n):
+            self._physics_step()
+
+    def sample(self) -> Sample:
+        """What the FCU reports now."""
+        ap = self.ap
+        rpy = self._sens_rpy
+        g = self._sens_gyro
+        return Sample(
+            t_s=self.t_s,
+            roll=rpy[0], pitch=rpy[1], yaw=rpy[2],
+            p=g[0], q=g[1], r=g[2],
+            q_target=euler_to_quat(*ap.att_target),
+            rate_target=ap.rate_target,
+            thrust_target=ap.thrust_norm,
+            torque_total=ap.torque_total,
+            torque_pid=ap.torque_pid,
+            offset_applied=ap.offset_applied,
+            pos_ned=self.phys.pos_ned,
+            vel_ned=self.phys.vel_ned,
+            armed=ap.armed,
+        )
+
+    def truth(self) -> dict[str, float]:
+        """One ground-truth row at the current time (all floats/ints; docs/sim_link.md lists the columns)."""
+        ph, ap = self.phys, self.ap
+        roll, pitch, yaw = ph.euler()
+        pos, vel, w = ph.pos_ned, ph.vel_ned, ph.rates
+        sp = self._sp
+        row = {
+            "t_s": self.t_s,
+            "pos_n": pos[0], "pos_e": pos[1], "pos_d": pos[2],
+            "vel_n": vel[0], "vel_e": vel[1], "vel_d": vel[2],
+            "roll": roll, "pitch": pitch, "yaw": yaw,
+            "p": w[0], "q": w[1], "r": w[2],
+            "roll_est": self._sens_rpy[0], "pitch_est": self._sens_rpy[1], "yaw_est": self._sens_rpy[2],
+            "pos_d_n": sp["pos_ned"][0], "pos_d_e": sp["pos_ned"][1], "pos_d_d": sp["pos_ned"][2],
+            "vel_d_n": sp["vel_ned"][0], "vel_d_e": sp["vel_ned"][1], "vel_d_d": sp["vel_ned"][2],
+            "roll_target": ap.att_target[0], "pitch_target": ap.att_target[1], "yaw_target": ap.att_target[2],
+            "thrust_target": ap.thrust_norm,
+            "tau_pid_roll": ap.torque_pid[0], "tau_pid_pitch": ap.torque_pid[1], "tau_pid_yaw": ap.torque_pid[2],
+            "tau_total_roll": ap.torque_total[0], "tau_total_pitch": ap.torque_total[1],
+            "tau_total_yaw": ap.torque_total[2],
+            "offset_rx_roll": ap.offset_raw[0], "offset_rx_pitch": ap.offset_raw[1],
+            "offset_rx_age_s": min(self.t_s - ap.offset_t_s, 1e9),
+            "offset_applied_roll": ap.offset_applied[0], "offset_applied_pitch": ap.offset_applied[1],
+            "offsets_received": ap.offsets_received,
+            "armed": int(ap.armed),
+            "motor0_n": ph.y[13], "motor1_n": ph.y[14], "motor2_n": ph.y[15], "motor3_n": ph.y[16],
+        }
+        ftot = [0.0, 0.0, 0.0]
+        ttot = [0.0, 0.0, 0.0]
+        mask = 0
+        for i, (spec, _) in enumerate(self.dists):
+            out = self._dist_out.get(spec.label)
+            on = out is not None
+            mask |= (1 << i) if on else 0
+            lab = spec.label
+            row[f"{lab}_on"] = int(on)
+            f = out["force_ned"] if on else (0.0, 0.0, 0.0)
+            t = out["torque_body"] if on else (0.0, 0.0, 0.0)
+            row[f"{lab}_fn"], row[f"{lab}_fe"], row[f"{lab}_fd"] = f
+            row[f"{lab}_tx"], row[f"{lab}_ty"], row[f"{lab}_tz"] = t
+            for k, v in (out.get("info", {}) if on else {}).items():
+                row[f"{lab}_{k}"] = v
+            for k in _INFO_KEYS.get(spec.type, ()):
+                row.setdefault(f"{lab}_{k}", math.nan)
+            for j in range(3):
+                ftot[j] += f[j]
+                ttot[j] += t[j]
+        row["dist_fn"], row["dist_fe"], row["dist_fd"] = ftot
+        row["dist_tx"], row["dist_ty"], row["dist_tz"] = ttot
+        row["dist_mask"] = mask
+        return row
+
+    # ---------------------------------------------------------------- internals
+
+    def _update_state(self, dt: float) -> None:
+        st, ph = self.state, self.phys
+        y = ph.y
+        st.t_s = self.t_s
+        st.pos = (y[0], y[1], y[2])
+        st.vel = (y[3], y[4], y[5])
+        st.acc = ph.last_acc_ned
+        st.R = quat_to_rot(y[6], y[7], y[8], y[9])
+        st.rates = (y[10], y[11], y[12])
+        st.dt = dt
+
+    def _update_disturbances(self, t: float, sensor_tick: bool) -> None:
+        """Evaluate active disturbances at the current state (held over the next step)."""
+        fx = [0.0, 0.0, 0.0]
+        tx = [0.0, 0.0, 0.0]
+        ms = [1.0, 1.0, 1.0, 1.0]
+        outs = self._dist_out
+        st = self.state
+        for spec, inst in self.dists:
+            on = spec.start_s <= t < spec.end_s
+            if inst.coupled:
+                self.phys.set_coupled_active(inst.index, on)
+            if not on:
+                outs.pop(spec.label, None)
+                if inst.sensor:
+                    self._att_noise = self._gyro_noise = (0.0, 0.0, 0.0)
+                continue
+            if inst.sensor:
+                if not sensor_tick:
+                    continue
+                st.dt = self.tick_s
+                o = inst.update(t, st)
+                st.dt = self.dt
+                self._att_noise = o["att_noise_rad"]
+                self._gyro_noise = o["gyro_noise_radps"]
+                outs[spec.label] = o
+                continue
+            if inst.coupled:
+                continue  # integrated inside the physics; reported at the tick
+            o = inst.update(t, st)
+            outs[spec.label] = o
+            f, tq = o["force_ned"], o["torque_body"]
+            fx[0] += f[0]; fx[1] += f[1]; fx[2] += f[2]
+            tx[0] += tq[0]; tx[1] += tq[1]; tx[2] += tq[2]
+            sc = o.get("motor_scale")
+            if sc is not None:
+                ms = [a * b for a, b in zip(ms, sc)]
+        self._f_ext = (fx[0], fx[1], fx[2])
+        self._tau_ext = (tx[0], tx[1], tx[2])
+        self._motor_scale = tuple(ms)
+
+    def _on_tick(self) -> None:
+        """Step 1 of a tick (module docstring): sensors, outer loops, target."""
+        t = self.t_s
+        for spec, inst in self.dists:
+            if inst.coupled and spec.start_s <= t < spec.end_s:
+                self._dist_out[spec.label] = inst.update(t, self.state)
+        roll, pitch, yaw = self.phys.euler()
+        an, gn = self._att_noise, self._gyro_noise
+        w = self.phys.rates
+        self._sens_rpy = (roll + an[0], pitch + an[1], yaw + an[2])
+        self._sens_gyro = (w[0] + gn[0], w[1] + gn[1], w[2] + gn[2])
+        self._sp = self.traj.update(t)
+        self.ap.outer(self.tick_s, self.phys.pos_ned, self.phys.vel_ned, self._sens_rpy[2], self._sp)
+        self._pending_inner = True
+
+    def _physics_step(self) -> None:
+        ph, ap = self.phys, self.ap
+        if self._pending_inner:
+            # Step 3 of a tick: attitude PID + offset -> mixer.
+            ap.inner(self.t_s, self.tick_s, self._sens_rpy, self._sens_gyro)
+            sc = self.vp.torque_scale_nm
+            tt = ap.torque_total
+            self._motor_cmd = ph.mix(ap.thrust_n, (tt[0] * sc[0], tt[1] * sc[1], tt[2] * sc[2]))
+            self._pending_inner = False
+        ph.set_inputs(self._motor_cmd, self._f_ext, self._tau_ext, self._motor_scale)
+        ph.step(self.dt)
+        self.step_i += 1
+        self._update_state(self.dt)
+        tick = self.step_i % self.steps_per_tick == 0
+        self._update_disturbances(self.t_s, sensor_tick=tick)
+        if tick:
+            self._on_tick()
+
+
+# Info columns each disturbance type reports (so inactive ones still have the column).
+_INFO_KEYS = {"fan": ("wind_mps",), "bottle": ("swing_rad",), "walls": ("dist_m",)}

@@ -1,0 +1,472 @@
+"""Disturbances: interchangeable pieces a scenario names in [[disturbance]].
+
+The contract (rotorpy style). A disturbance class has ``PARAMS`` (key ->
+default, documented in docs/sim_link.md) and is built as
+``Cls(params, vehicle, rng)`` (validated params, the VehicleParams, its own
+seeded ``numpy.random.Generator``). Each physics step the core calls
+``update(t_s, st) -> dict`` with ``st`` a :class:`VehicleState`; the dict has
+
+- ``force_ned`` (3,) [N]: force on the vehicle in NED,
+- ``torque_body`` (3,) [N m]: torque about the CoM in body FRD axes,
+
+and optionally ``motor_scale`` (4,) [-] (thrust efficiency per motor),
+``att_noise_rad`` (3,) / ``gyro_noise_radps`` (3,) (added to what the FCU
+estimates/measures), and ``info`` (dict of float) for the ground truth.
+Forces are held constant over the 1 ms physics step (zero-order hold), except
+for ``coupled`` disturbances (the bottle), whose own state is integrated inside
+the vehicle's RK4 (sim_link.physics.Coupled); their update() only reports.
+Disturbances with ``sensor = True`` are updated once per control tick
+(``st.dt`` is then the control period).
+
+All randomness comes from the generator given to the constructor, so a seed
+gives bit-identical runs. Gaussian draws are taken in blocks (numpy's
+per-call overhead would dominate otherwise).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sim_link.physics import VehicleParams
+
+
+class DisturbanceError(ValueError):
+    """Bad disturbance parameter (the message names the key and value)."""
+
+
+class VehicleState:
+    """What a disturbance may read (updated in place by the core each step).
+
+    t_s [s]; pos [m] / vel [m/s] / acc [m/s^2] NED (acc: mean over the last
+    step); R: body->NED rotation, row-major 9-tuple; rates (p, q, r) [rad/s];
+    dt [s]: the period this update covers.
+    """
+
+    __slots__ = ("t_s", "pos", "vel", "acc", "R", "rates", "dt")
+
+    def __init__(self) -> None:
+        self.t_s = 0.0
+        self.pos = (0.0, 0.0, 0.0)
+        self.vel = (0.0, 0.0, 0.0)
+        self.acc = (0.0, 0.0, 0.0)
+        self.R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+        self.rates = (0.0, 0.0, 0.0)
+        self.dt = 0.001
+
+
+class _Gauss:
+    """Standard normal floats drawn in blocks from one Generator."""
+
+    def __init__(self, rng: np.random.Generator, block: int = 4096) -> None:
+        self.rng = rng
+        self.block = block
+        self.buf: list[float] = []
+
+    def __call__(self) -> float:
+        if not self.buf:
+            self.buf = self.rng.standard_normal(self.block).tolist()
+            self.buf.reverse()
+        return self.buf.pop()
+
+
+class _OU:
+    """Ornstein-Uhlenbeck (first-order Gauss-Markov) process, exactly discretised:
+    stationary std ``sigma``, correlation time ``tau_s`` [s]."""
+
+    def __init__(self, gauss: _Gauss, sigma: float, tau_s: float, n: int) -> None:
+        self.g = gauss
+        self.sigma = sigma
+        self.tau = tau_s
+        self.x = [sigma * gauss() for _ in range(n)]  # start in the stationary distribution
+        self._dt = None
+
+    def step(self, dt: float) -> list[float]:
+        if dt != self._dt:
+            self._a = math.exp(-dt / self.tau)
+            self._b = self.sigma * math.sqrt(1.0 - self._a * self._a)
+            self._dt = dt
+        a, b, g = self._a, self._b, self.g
+        self.x = [a * v + b * g() for v in self.x]
+        return self.x
+
+
+def _rt_mul(R, v):
+    """R^T v: NED vector -> body."""
+    return (R[0] * v[0] + R[3] * v[1] + R[6] * v[2],
+            R[1] * v[0] + R[4] * v[1] + R[7] * v[2],
+            R[2] * v[0] + R[5] * v[1] + R[8] * v[2])
+
+
+def _r_mul(R, v):
+    """R v: body vector -> NED."""
+    return (R[0] * v[0] + R[1] * v[1] + R[2] * v[2],
+            R[3] * v[0] + R[4] * v[1] + R[5] * v[2],
+            R[6] * v[0] + R[7] * v[1] + R[8] * v[2])
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+class Disturbance:
+    """Base: see the module docstring for the contract."""
+
+    PARAMS: dict = {}
+    coupled = False
+    sensor = False
+
+    def __init__(self, params: dict, vehicle: VehicleParams, rng: np.random.Generator) -> None:
+        self.prm = params
+        self.vp = vehicle
+        self.rng = rng
+        self.gauss = _Gauss(rng)
+
+    def update(self, t_s: float, st: VehicleState) -> dict:
+        raise NotImplementedError
+
+
+class Fan(Disturbance):
+    """A fan's crosswind: a round turbulent jet from ``outlet_ned`` along
+    ``direction_ned``. Mean speed: ``outlet_speed_mps`` on the axis up to
+    ``core_length_m``, then decaying as core_length/x (free round jet); across
+    the axis a Gaussian profile of half-width outlet_radius + spread * x.
+    Nothing behind the outlet plane. Turbulence: each axis gets an OU process of
+    std ``turbulence_intensity`` * local mean speed and correlation time
+    ``turbulence_time_s``. The vehicle feels quadratic drag on the relative
+    air velocity (its own Cd*A per axis, the same as its still-air drag, of
+    which only the wind-induced increment is returned), applied at the centre
+    of pressure ``cp_offset_body_m`` from the CoM, hence a moment.
+    """
+
+    PARAMS = {
+        "outlet_ned": [3.0, 0.0, -1.0],
+        "direction_ned": [-1.0, 0.0, 0.0],
+        "outlet_speed_mps": 8.0,
+        "outlet_radius_m": 0.457,
+        "core_length_m": 1.5,
+        "spread": 0.12,
+        "turbulence_intensity": 0.15,
+        "turbulence_time_s": 0.3,
+        "cp_offset_body_m": [0.0, 0.0, -0.06],
+    }
+
+    def __init__(self, params, vehicle, rng):
+        super().__init__(params, vehicle, rng)
+        d = params["direction_ned"]
+        n = math.sqrt(sum(a * a for a in d))
+        if n == 0:
+            raise DisturbanceError("fan: direction_ned must not be zero")
+        self.d = tuple(a / n for a in d)
+        self.o = tuple(params["outlet_ned"])
+        self.k = tuple(0.5 * vehicle.air_density_kgm3 * c for c in vehicle.drag_cd_area_m2)
+        self.turb = _OU(self.gauss, 1.0, params["turbulence_time_s"], 3)
+        self.cp = tuple(params["cp_offset_body_m"])
+
+    def mean_speed(self, pos) -> float:
+        """Mean jet speed [m/s] at a NED position [m]."""
+        p = self.prm
+        rel = (pos[0] - self.o[0], pos[1] - self.o[1], pos[2] - self.o[2])
+        x = rel[0] * self.d[0] + rel[1] * self.d[1] + rel[2] * self.d[2]
+        if x <= 0.0:
+            return 0.0
+        r2 = sum((rel[i] - x * self.d[i]) ** 2 for i in range(3))
+        uc = p["outlet_speed_mps"] * (1.0 if x < p["core_length_m"] else p["core_length_m"] / x)
+        b = p["outlet_radius_m"] + p["spread"] * x
+        return uc * math.exp(-r2 / (b * b))
+
+    def update(self, t_s, st):
+        u = self.mean_speed(st.pos)
+        ti = self.prm["turbulence_intensity"] * u
+        tb = self.turb.step(st.dt)
+        w = [u * self.d[i] + ti * tb[i] for i in range(3)]
+        f = []
+        for i in range(3):
+            vr = w[i] - st.vel[i]
+            f.append(self.k[i] * (abs(vr) * vr - abs(st.vel[i]) * st.vel[i]))
+        fb = _rt_mul(st.R, f)
+        return {"force_ned": tuple(f), "torque_body": _cross(self.cp, fb),
+                "info": {"wind_mps": math.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)}}
+
+
+class Bottle(Disturbance):
+    """A partly filled bottle hanging on a string (coupled two-body model).
+
+    The string hangs from ``attach_body_m`` (body FRD, default 0.25 m from the
+    CoM on the rear-right diagonal: the quadrant where its weight gives +roll
+    and +pitch torque). It is elastic (``string_stiffness_npm``,
+    ``string_damping_nspm``, rest length ``string_length_m``) and only pulls.
+    The bottle (``mass_kg`` in total) is a point mass ``mass_kg -
+    slosh_mass_kg`` carrying an internal slosh mode: ``slosh_mass_kg`` on an
+    isotropic spring-damper of ``slosh_freq_hz`` and damping ratio
+    ``slosh_damping``. ``air_damping_nspm`` is linear air drag on the bottle.
+    State (12): bottle position, velocity, slosh-mass position, velocity (NED).
+    The string tension acts on the vehicle at the attach point: force and
+    torque r x F, integrated inside the vehicle's RK4 (no coupling lag).
+    """
+
+    PARAMS = {
+        "mass_kg": 0.125,
+        "slosh_mass_kg": 0.05,
+        "attach_body_m": [-0.1768, 0.1768, 0.02],
+        "string_length_m": 0.3,
+        "string_stiffness_npm": 3000.0,
+        "string_damping_nspm": 3.0,
+        "slosh_freq_hz": 2.0,
+        "slosh_damping": 0.05,
+        "air_damping_nspm": 0.02,
+    }
+    coupled = True
+    n_state = 12
+
+    def __init__(self, params, vehicle, rng):
+        super().__init__(params, vehicle, rng)
+        p = params
+        if not (0.0 <= p["slosh_mass_kg"] < p["mass_kg"]):
+            raise DisturbanceError(
+                f"bottle: slosh_mass_kg={p['slosh_mass_kg']!r} must be >= 0 and < mass_kg={p['mass_kg']!r}")
+        self.mb = p["mass_kg"] - p["slosh_mass_kg"]
+        self.ms = p["slosh_mass_kg"]
+        self.ra = tuple(p["attach_body_m"])
+        self.L0 = p["string_length_m"]
+        self.k = p["string_stiffness_npm"]
+        self.c = p["string_damping_nspm"]
+        ws = 2 * math.pi * p["slosh_freq_hz"]
+        self.ks = self.ms * ws * ws
+        self.cs = 2.0 * p["slosh_damping"] * self.ms * ws
+        self.cair = p["air_damping_nspm"]
+        self.g = vehicle.gravity_mps2
+        self.phys = None  # set by the core: where the coupled state lives
+        self.index = -1
+
+    def _attach(self, y, R):
+        ra = self.ra
+        pa = _r_mul(R, ra)
+        wxr = _cross((y[10], y[11], y[12]), ra)
+        va = _r_mul(R, wxr)
+        return (y[0] + pa[0], y[1] + pa[1], y[2] + pa[2]), (y[3] + va[0], y[4] + va[1], y[5] + va[2])
+
+    def initial_state(self, y):
+        from sim_link.physics import quat_to_rot
+
+        R = quat_to_rot(y[6], y[7], y[8], y[9])
+        P, V = self._attach(y, R)
+        stretch = (self.mb + self.ms) * self.g / self.k
+        b = (P[0], P[1], P[2] + self.L0 + stretch)
+        s = (b[0], b[1], b[2] + (self.ms * self.g / self.ks if self.ms > 0 else 0.0))
+        return [*b, *V, *s, *V]
+
+    def deriv(self, y, R, s):
+        P, V = self._attach(y, R)
+        bx, by, bz, bvx, bvy, bvz, sx, sy, sz, svx, svy, svz = s
+        dx, dy, dz = bx - P[0], by - P[1], bz - P[2]
+        L = math.sqrt(dx * dx + dy * dy + dz * dz)
+        tension = 0.0
+        ux = uy = uz = 0.0
+        if L > self.L0:
+            ux, uy, uz = dx / L, dy / L, dz / L
+            rv = (bvx - V[0]) * ux + (bvy - V[1]) * uy + (bvz - V[2]) * uz
+            tension = self.k * (L - self.L0) + self.c * rv
+            if tension < 0.0:
+                tension = 0.0  # a string cannot push
+        # Slosh spring-damper between the liquid's moving part and the bottle.
+        fsx = -self.ks * (sx - bx) - self.cs * (svx - bvx)
+        fsy = -self.ks * (sy - by) - self.cs * (svy - bvy)
+        fsz = -self.ks * (sz - bz) - self.cs * (svz - bvz)
+        mb, g, ca = self.mb, self.g, self.cair
+        abx = (-tension * ux - fsx - ca * bvx) / mb
+        aby = (-tension * uy - fsy - ca * bvy) / mb
+        abz = (-tension * uz - fsz - ca * bvz) / mb + g
+        if self.ms > 0:
+            asx, asy, asz = fsx / self.ms, fsy / self.ms, fsz / self.ms + g
+        else:
+            asx = asy = asz = 0.0
+        F = (tension * ux, tension * uy, tension * uz)
+        tq = _cross(self.ra, _rt_mul(R, F))
+        return [bvx, bvy, bvz, abx, aby, abz, svx, svy, svz, asx, asy, asz], F, tq
+
+    def update(self, t_s, st):
+        ph = self.phys
+        F, T = (ph.coupled_force[self.index], ph.coupled_torque[self.index]) if ph else (_ZERO3, _ZERO3)
+        info = {}
+        if ph is not None:
+            a, _ = ph._slice(self.index)
+            y = ph.y
+            P, _ = self._attach(y, st.R)
+            dx, dy, dz = y[a] - P[0], y[a + 1] - P[1], y[a + 2] - P[2]
+            info["swing_rad"] = math.atan2(math.hypot(dx, dy), dz)
+        return {"force_ned": F, "torque_body": T, "info": info}
+
+
+class Walls(Disturbance):
+    """Wall effect near vertical walls (e.g. two L-shaped walls = four segments).
+
+    ``segments_ne``: list of [n1, e1, n2, e2] wall segments [m] (horizontal
+    plan; walls span from the floor to ``height_m`` above it). Within
+    ``range_m`` of a wall the rotor wash recirculates: the vehicle is drawn
+    toward the wall with up to ``force_max_n`` and tilted toward it (the
+    rotors on the wall side lose thrust) with up to ``torque_max_nm``, both
+    scaled by the proximity factor (1 - d/range)^2. The stochastic part: the
+    force and torque are multiplied per axis by (1 + ``turbulence`` * OU)
+    with correlation time ``turbulence_time_s``.
+    """
+
+    PARAMS = {
+        "segments_ne": [[-2.0, -3.5, 2.0, -3.5]],
+        "height_m": 2.5,
+        "range_m": 1.0,
+        "force_max_n": 1.2,
+        "torque_max_nm": 0.12,
+        "turbulence": 0.6,
+        "turbulence_time_s": 0.1,
+    }
+
+    def __init__(self, params, vehicle, rng):
+        super().__init__(params, vehicle, rng)
+        segs = params["segments_ne"]
+        if not (isinstance(segs, list) and segs and all(
+                isinstance(s, list) and len(s) == 4 and all(isinstance(a, (int, float)) for a in s) for s in segs)):
+            raise DisturbanceError(f"walls: segments_ne={segs!r}: expected a list of [n1, e1, n2, e2] [m]")
+        self.segs = [tuple(float(a) for a in s) for s in segs]
+        self.ou = _OU(self.gauss, 1.0, params["turbulence_time_s"], 6)
+
+    def nearest(self, n: float, e: float):
+        """Distance [m] to the nearest wall and the unit (n, e) vector from it to the point."""
+        best = (math.inf, 0.0, 0.0)
+        for n1, e1, n2, e2 in self.segs:
+            sn, se = n2 - n1, e2 - e1
+            l2 = sn * sn + se * se
+            u = 0.0 if l2 == 0 else max(0.0, min(1.0, ((n - n1) * sn + (e - e1) * se) / l2))
+            dn, de = n - (n1 + u * sn), e - (e1 + u * se)
+            d = math.hypot(dn, de)
+            if d < best[0]:
+                best = (d, dn / d if d > 0 else 0.0, de / d if d > 0 else 0.0)
+        return best
+
+    def update(self, t_s, st):
+        p = self.prm
+        z = self.ou.step(st.dt)
+        d, nn, ne = self.nearest(st.pos[0], st.pos[1])
+        rng_m = p["range_m"]
+        if d >= rng_m or -st.pos[2] > p["height_m"]:
+            return {"force_ned": _ZERO3, "torque_body": _ZERO3, "info": {"dist_m": d}}
+        phi = (1.0 - d / rng_m) ** 2
+        tb = p["turbulence"]
+        fm = p["force_max_n"] * phi
+        f = (-fm * nn * (1 + tb * z[0]), -fm * ne * (1 + tb * z[1]), 0.3 * fm * tb * z[2])
+        tm = p["torque_max_nm"] * phi
+        # Tilt toward the wall: torque axis = down x (wall -> vehicle).
+        tw = (-ne * tm, nn * tm, 0.0)
+        tbdy = _rt_mul(st.R, tw)
+        tq = (tbdy[0] * (1 + tb * z[3]), tbdy[1] * (1 + tb * z[4]), tm * 0.3 * tb * z[5])
+        return {"force_ned": f, "torque_body": tq, "info": {"dist_m": d}}
+
+
+class AddedMass(Disturbance):
+    """A rigid payload of ``mass_kg`` at ``com_offset_body_m`` from the CoM
+    (shifts the centre of mass). Its reaction on the vehicle is
+    m (g - a) at the offset, with a the vehicle's acceleration over the last
+    step (a 1 ms lag, stable since m < vehicle mass): the extra weight, the
+    extra inertia in translation, and the moment r x F of the CoM shift.
+    """
+
+    PARAMS = {"mass_kg": 0.2, "com_offset_body_m": [0.05, 0.0, 0.0]}
+
+    def update(self, t_s, st):
+        m = self.prm["mass_kg"]
+        g = self.vp.gravity_mps2
+        f = (-m * st.acc[0], -m * st.acc[1], m * (g - st.acc[2]))
+        return {"force_ned": f, "torque_body": _cross(tuple(self.prm["com_offset_body_m"]), _rt_mul(st.R, f))}
+
+
+class MotorLoss(Disturbance):
+    """Loss of efficiency of one motor: motor ``motor`` (0 front-right, 1
+    rear-left, 2 front-left, 3 rear-right) produces ``efficiency`` times the
+    commanded thrust (e.g. a damaged propeller)."""
+
+    PARAMS = {"motor": 0, "efficiency": 0.75}
+
+    def __init__(self, params, vehicle, rng):
+        super().__init__(params, vehicle, rng)
+        m, e = params["motor"], params["efficiency"]
+        if m not in (0, 1, 2, 3):
+            raise DisturbanceError(f"motor_loss: motor={m!r}: must be 0, 1, 2 or 3")
+        if not (0.0 <= e <= 1.0):
+            raise DisturbanceError(f"motor_loss: efficiency={e!r}: must be in [0, 1]")
+        sc = [1.0, 1.0, 1.0, 1.0]
+        sc[int(m)] = float(e)
+        self.scale = tuple(sc)
+
+    def update(self, t_s, st):
+        return {"force_ned": _ZERO3, "torque_body": _ZERO3, "motor_scale": self.scale}
+
+
+class SensorNoise(Disturbance):
+    """Noise on what the FCU estimates: the attitude estimate gets an OU error
+    of std ``att_noise_rad`` and correlation ``att_noise_time_s`` (a
+    complementary filter's slow wander) per axis; the gyro gets white noise of
+    std ``gyro_noise_radps`` plus a constant ``gyro_bias_radps`` (3,)."""
+
+    PARAMS = {"att_noise_rad": 0.003, "att_noise_time_s": 0.5, "gyro_noise_radps": 0.01,
+              "gyro_bias_radps": [0.0, 0.0, 0.0]}
+    sensor = True
+
+    def __init__(self, params, vehicle, rng):
+        super().__init__(params, vehicle, rng)
+        self.ou = _OU(self.gauss, params["att_noise_rad"], params["att_noise_time_s"], 3)
+
+    def update(self, t_s, st):
+        a = self.ou.step(st.dt)
+        s = self.prm["gyro_noise_radps"]
+        b = self.prm["gyro_bias_radps"]
+        g = self.gauss
+        return {"force_ned": _ZERO3, "torque_body": _ZERO3, "att_noise_rad": tuple(a),
+                "gyro_noise_radps": (b[0] + s * g(), b[1] + s * g(), b[2] + s * g())}
+
+
+DISTURBANCES = {
+    "fan": Fan,
+    "bottle": Bottle,
+    "walls": Walls,
+    "added_mass": AddedMass,
+    "motor_loss": MotorLoss,
+    "sensor_noise": SensorNoise,
+}
+
+
+def validate_params(typ: str, d: dict, where: str = "disturbance") -> dict:
+    """Merge a [[disturbance]] table (without type/start_s/end_s) onto the
+    type's defaults, checking keys and value kinds. Raises DisturbanceError."""
+    defaults = DISTURBANCES[typ].PARAMS
+    out = {}
+    for k, v in d.items():
+        if k not in defaults:
+            raise DisturbanceError(
+                f"{where}: unknown key {k!r} for type {typ!r} (allowed: {sorted(defaults) + ['end_s', 'start_s', 'type']})")
+        dv = defaults[k]
+        if isinstance(dv, list) and dv and isinstance(dv[0], list):
+            if not isinstance(v, list):
+                raise DisturbanceError(f"{where}: {k}={v!r}: expected a list of lists")
+        elif isinstance(dv, list):
+            if not (isinstance(v, list) and len(v) == len(dv)
+                    and all(isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) for a in v)):
+                raise DisturbanceError(f"{where}: {k}={v!r}: expected a list of {len(dv)} finite numbers")
+            v = [float(a) for a in v]
+        elif isinstance(dv, int) and not isinstance(dv, bool) and not isinstance(dv, float):
+            if not isinstance(v, int) or isinstance(v, bool):
+                raise DisturbanceError(f"{where}: {k}={v!r}: expected an integer")
+        else:
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
+                raise DisturbanceError(f"{where}: {k}={v!r}: expected a finite number >= 0")
+            v = float(v)
+        out[k] = v
+    merged = {**{k: (list(v) if isinstance(v, list) else v) for k, v in defaults.items()}, **out}
+    for k in ("turbulence_time_s", "att_noise_time_s", "string_length_m", "string_stiffness_npm",
+              "slosh_freq_hz", "mass_kg", "outlet_radius_m", "core_length_m", "range_m"):
+        if k in merged and not merged[k] > 0:
+            raise DisturbanceError(f"{where}: {k}={merged[k]!r}: must be > 0")
+    return merged

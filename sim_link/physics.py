@@ -1,0 +1,410 @@
+"""6-DOF rigid-body quadrotor: X-frame mixer, first-order motors, RK4.
+
+Frames: world NED (north, east, down; gravity +down), body FRD (forward,
+right, down). Attitude is the unit quaternion (w, x, y, z) rotating body
+vectors into NED. Everything here is plain Python floats on purpose: the
+vectors are 3- and 4-long, and numpy's ~1 us per-call overhead would cost more
+than the arithmetic (see bench/sim_speed.py).
+
+State vector ``y`` (list of floats), in this order:
+
+====== ====================================== =========
+index  meaning                                unit
+====== ====================================== =========
+0-2    position NED                           m
+3-5    velocity NED                           m/s
+6-9    attitude quaternion w, x, y, z         -
+10-12  body rates p, q, r                     rad/s
+13-16  motor thrusts T0..T3                   N
+17-    states of coupled disturbances         (theirs)
+====== ====================================== =========
+
+Motors (PX4 quad-X numbering): 0 front-right CCW, 1 rear-left CCW,
+2 front-left CW, 3 rear-right CW. A CCW propeller's reaction yaws the body
+clockwise seen from above, i.e. positive FRD yaw.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol, Sequence
+
+import tomllib
+
+VEHICLES_DIR = Path(__file__).with_name("vehicles")
+
+N_BASE = 17  # length of the rigid-body + motor part of the state
+
+
+class VehicleError(ValueError):
+    """A vehicle file is missing, malformed, or has an unknown key."""
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Physical parameters of the quadrotor (see sim_link/vehicles/*.toml)."""
+
+    name: str
+    mass_kg: float
+    inertia_kgm2: tuple[float, float, float]
+    gravity_mps2: float
+    arm_m: float
+    thrust_max_n: float
+    motor_time_constant_s: float
+    yaw_moment_per_thrust_m: float
+    air_density_kgm3: float
+    drag_cd_area_m2: tuple[float, float, float]
+    torque_scale_nm: tuple[float, float, float]  # N m per 1.0 normalized roll, pitch, yaw
+    autopilot: dict  # raw [autopilot] table, validated by sim_link.autopilot
+
+    @property
+    def motor_xy_m(self) -> tuple[tuple[float, float], ...]:
+        """Motor positions (x forward, y right) in the body frame [m]."""
+        d = self.arm_m / math.sqrt(2.0)
+        return ((d, d), (-d, -d), (d, -d), (-d, d))
+
+    @property
+    def motor_spin(self) -> tuple[float, float, float, float]:
+        """+1 for motors whose reaction torque is +yaw (CCW props), else -1."""
+        return (1.0, 1.0, -1.0, -1.0)
+
+
+_VEHICLE_KEYS = {
+    "name": None,
+    "body": {"mass_kg", "inertia_kgm2", "gravity_mps2"},
+    "rotors": {"arm_m", "thrust_max_n", "time_constant_s", "yaw_moment_per_thrust_m"},
+    "aero": {"air_density_kgm3", "drag_cd_area_m2"},
+    "torque_normalization": {"roll_nm", "pitch_nm", "yaw_nm"},
+    "autopilot": None,  # checked by the autopilot module
+}
+
+
+def _vec3(where: str, v) -> tuple[float, float, float]:
+    if not (isinstance(v, (list, tuple)) and len(v) == 3 and all(isinstance(a, (int, float)) for a in v)):
+        raise VehicleError(f"{where}={v!r}: expected a list of 3 numbers")
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _pos(where: str, v) -> float:
+    if not isinstance(v, (int, float)) or isinstance(v, bool) or not (v > 0 and math.isfinite(v)):
+        raise VehicleError(f"{where}={v!r}: expected a finite number > 0")
+    return float(v)
+
+
+def load_vehicle(name_or_path: str) -> VehicleParams:
+    """Load a vehicle file by name (sim_link/vehicles/NAME.toml) or by path.
+
+    Raises VehicleError naming the file and the bad/unknown/missing key.
+    """
+    p = Path(name_or_path)
+    if p.suffix != ".toml":
+        p = VEHICLES_DIR / f"{name_or_path}.toml"
+    if not p.is_file():
+        known = sorted(f.stem for f in VEHICLES_DIR.glob("*.toml"))
+        raise VehicleError(f"vehicle {name_or_path!r}: no such file {p} (known vehicles: {known})")
+    try:
+        raw = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise VehicleError(f"{p}: invalid TOML: {exc}") from None
+    for key, sub in raw.items():
+        if key not in _VEHICLE_KEYS:
+            raise VehicleError(f"{p}: unknown key {key!r} (allowed: {sorted(_VEHICLE_KEYS)})")
+        allowed = _VEHICLE_KEYS[key]
+        if allowed is not None:
+            if not isinstance(sub, dict):
+                raise VehicleError(f"{p}: [{key}] must be a table")
+            for k in sub:
+                if k not in allowed:
+                    raise VehicleError(f"{p}: unknown key {key}.{k!r} (allowed: {sorted(allowed)})")
+            for k in allowed:
+                if k not in sub:
+                    raise VehicleError(f"{p}: missing key {key}.{k}")
+    for key in ("body", "rotors", "aero", "torque_normalization", "autopilot"):
+        if key not in raw:
+            raise VehicleError(f"{p}: missing table [{key}]")
+    b, r, a, t = raw["body"], raw["rotors"], raw["aero"], raw["torque_normalization"]
+    inertia = _vec3("body.inertia_kgm2", b["inertia_kgm2"])
+    for i, v in enumerate(inertia):
+        _pos(f"body.inertia_kgm2[{i}]", v)
+    drag = _vec3("aero.drag_cd_area_m2", a["drag_cd_area_m2"])
+    return VehicleParams(
+        name=str(raw.get("name", p.stem)),
+        mass_kg=_pos("body.mass_kg", b["mass_kg"]),
+        inertia_kgm2=inertia,
+        gravity_mps2=_pos("body.gravity_mps2", b["gravity_mps2"]),
+        arm_m=_pos("rotors.arm_m", r["arm_m"]),
+        thrust_max_n=_pos("rotors.thrust_max_n", r["thrust_max_n"]),
+        motor_time_constant_s=_pos("rotors.time_constant_s", r["time_constant_s"]),
+        yaw_moment_per_thrust_m=_pos("rotors.yaw_moment_per_thrust_m", r["yaw_moment_per_thrust_m"]),
+        air_density_kgm3=_pos("aero.air_density_kgm3", a["air_density_kgm3"]),
+        drag_cd_area_m2=drag,
+        torque_scale_nm=(
+            _pos("torque_normalization.roll_nm", t["roll_nm"]),
+            _pos("torque_normalization.pitch_nm", t["pitch_nm"]),
+            _pos("torque_normalization.yaw_nm", t["yaw_nm"]),
+        ),
+        autopilot=dict(raw["autopilot"]),
+    )
+
+
+# ---------------------------------------------------------------- small math
+
+
+def quat_to_rot(qw: float, qx: float, qy: float, qz: float) -> tuple[float, ...]:
+    """Row-major 3x3 rotation body->NED of a unit quaternion (w, x, y, z)."""
+    return (
+        1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy),
+        2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx),
+        2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy),
+    )
+
+
+def quat_to_euler(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
+    """ZYX Euler angles (roll, pitch, yaw) [rad] of a unit quaternion."""
+    roll = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
+    s = 2 * (qw * qy - qz * qx)
+    pitch = math.asin(s if -1.0 < s < 1.0 else math.copysign(1.0, s))
+    yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    return roll, pitch, yaw
+
+
+def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """Unit quaternion (w, x, y, z) of ZYX Euler angles [rad]."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+class Coupled(Protocol):
+    """A disturbance whose own state is integrated together with the vehicle.
+
+    ``n_state``: length of its state. ``initial_state(y)``: its state for the
+    vehicle state ``y``. ``deriv(y, R, s)``: given the vehicle state, the
+    body->NED rotation ``R`` (row-major 9-tuple) and its own state ``s``, returns
+    ``(s_dot, (Fn, Fe, Fd) [N] on the vehicle in NED, (tx, ty, tz) [N m] on the
+    vehicle about its CoM in body axes)``.
+    """
+
+    n_state: int
+
+    def initial_state(self, y: Sequence[float]) -> list[float]: ...
+
+    def deriv(self, y: Sequence[float], R: Sequence[float], s: Sequence[float]): ...
+
+
+class QuadPhysics:
+    """The rigid body, its motors, and the integrator.
+
+    ``step(dt_s)`` advances the state by one RK4 step holding the inputs set
+    by :meth:`set_inputs` (motor commands, external force/torque, motor
+    efficiency) constant over the step; coupled disturbances (the hanging
+    bottle) are integrated inside the same RK4 stages so the two-body coupling
+    has no lag.
+    """
+
+    def __init__(self, vp: VehicleParams) -> None:
+        self.vp = vp
+        self.m = vp.mass_kg
+        self.Ix, self.Iy, self.Iz = vp.inertia_kgm2
+        self.g = vp.gravity_mps2
+        self.tau_m = vp.motor_time_constant_s
+        self.kq = vp.yaw_moment_per_thrust_m
+        self.xy = vp.motor_xy_m
+        self.spin = vp.motor_spin
+        rho = vp.air_density_kgm3
+        self.drag_k = tuple(0.5 * rho * c for c in vp.drag_cd_area_m2)
+        self.coupled: list[Coupled] = []
+        self._coupled_active: list[bool] = []
+        self.coupled_force: list[tuple] = []  # per coupled disturbance, at the last evaluated state [N, NED]
+        self.coupled_torque: list[tuple] = []  # [N m, body]
+        self.y: list[float] = [0.0] * N_BASE
+        self.y[6] = 1.0
+        # Inputs held over a step.
+        self.t_cmd = [0.0, 0.0, 0.0, 0.0]  # commanded thrust per motor after saturation [N]
+        self.f_ext = (0.0, 0.0, 0.0)  # NED [N]
+        self.tau_ext = (0.0, 0.0, 0.0)  # body [N m]
+        self.last_coupled_force = (0.0, 0.0, 0.0)
+        self.last_coupled_torque = (0.0, 0.0, 0.0)
+        self.last_acc_ned = (0.0, 0.0, 0.0)  # acceleration at the last step's end [m/s^2]
+
+    # ---- setup
+
+    def reset(self, pos_ned=(0.0, 0.0, 0.0), vel_ned=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0),
+              rates=(0.0, 0.0, 0.0), motor_thrust_n: float | None = None) -> None:
+        """Set the rigid-body state; motors start at ``motor_thrust_n`` each
+        (default: hover thrust of the bare vehicle)."""
+        qt = euler_to_quat(*rpy)
+        t0 = self.m * self.g / 4.0 if motor_thrust_n is None else motor_thrust_n
+        base = [*map(float, pos_ned), *map(float, vel_ned), *qt, *map(float, rates), t0, t0, t0, t0]
+        self.y = base + [0.0] * sum(c.n_state for c in self.coupled)
+        self.t_cmd = [t0] * 4
+        for i, c in enumerate(self.coupled):
+            self._reinit_coupled(i)
+
+    def add_coupled(self, c: Coupled) -> int:
+        """Attach a coupled disturbance; returns its index. Starts inactive."""
+        self.coupled.append(c)
+        self._coupled_active.append(False)
+        self.coupled_force.append((0.0, 0.0, 0.0))
+        self.coupled_torque.append((0.0, 0.0, 0.0))
+        self.y.extend([0.0] * c.n_state)
+        return len(self.coupled) - 1
+
+    def _slice(self, i: int) -> tuple[int, int]:
+        a = N_BASE + sum(c.n_state for c in self.coupled[:i])
+        return a, a + self.coupled[i].n_state
+
+    def _reinit_coupled(self, i: int) -> None:
+        a, b = self._slice(i)
+        self.y[a:b] = self.coupled[i].initial_state(self.y)
+
+    def set_coupled_active(self, i: int, active: bool) -> None:
+        """Switch a coupled disturbance on (state re-initialised) or off (frozen, no force)."""
+        if active and not self._coupled_active[i]:
+            self._reinit_coupled(i)
+        self._coupled_active[i] = active
+
+    def set_inputs(self, motor_cmd: Sequence[float], f_ext_ned=(0.0, 0.0, 0.0),
+                   tau_ext_body=(0.0, 0.0, 0.0), motor_scale=(1.0, 1.0, 1.0, 1.0)) -> None:
+        """Hold these over the next steps.
+
+        motor_cmd: per-motor command, fraction of the maximum thrust (saturated to 0..1).
+        f_ext_ned [N], tau_ext_body [N m]: external force/torque (disturbances).
+        motor_scale: thrust efficiency per motor (1 = healthy; 0.7 = 30 % loss).
+        """
+        tmax = self.vp.thrust_max_n
+        out = []
+        for c, s in zip(motor_cmd, motor_scale):
+            c = 0.0 if not (c > 0.0) else (1.0 if c > 1.0 else c)  # NaN -> 0
+            out.append(c * tmax * s)
+        self.t_cmd = out
+        self.f_ext = tuple(f_ext_ned)
+        self.tau_ext = tuple(tau_ext_body)
+
+    # ---- mixer
+
+    def mix(self, thrust_n: float, tau_nm: Sequence[float]) -> list[float]:
+        """X-frame mixer: total thrust [N] and body torque [N m] -> per-motor
+        command as a fraction of max thrust (unsaturated; saturation happens
+        in set_inputs, like a real ESC)."""
+        d2x4 = 4.0 * (self.vp.arm_m / math.sqrt(2.0)) ** 2
+        tx, ty, tz = tau_nm
+        tmax = self.vp.thrust_max_n
+        out = []
+        for (x, y), s in zip(self.xy, self.spin):
+            ti = thrust_n / 4.0 - y * tx / d2x4 + x * ty / d2x4 + s * tz / (4.0 * self.kq)
+            out.append(ti / tmax)
+        return out
+
+    # ---- dynamics
+
+    def deriv(self, y: Sequence[float]) -> list[float]:
+        """dy/dt for the held inputs (also fills last_coupled_force/torque)."""
+        vn, ve, vd = y[3], y[4], y[5]
+        qw, qx, qy, qz = y[6], y[7], y[8], y[9]
+        p, q, r = y[10], y[11], y[12]
+        t0, t1, t2, t3 = y[13], y[14], y[15], y[16]
+        R = quat_to_rot(qw, qx, qy, qz)
+        T = t0 + t1 + t2 + t3
+        kn, ke, kd = self.drag_k
+        fn = -R[2] * T - kn * abs(vn) * vn + self.f_ext[0]
+        fe = -R[5] * T - ke * abs(ve) * ve + self.f_ext[1]
+        fd = -R[8] * T - kd * abs(vd) * vd + self.f_ext[2]
+        (x0, y0), (x1, y1), (x2, y2), (x3, y3) = self.xy
+        tx = -(y0 * t0 + y1 * t1 + y2 * t2 + y3 * t3) + self.tau_ext[0]
+        ty = (x0 * t0 + x1 * t1 + x2 * t2 + x3 * t3) + self.tau_ext[1]
+        s = self.spin
+        tz = self.kq * (s[0] * t0 + s[1] * t1 + s[2] * t2 + s[3] * t3) + self.tau_ext[2]
+        extra: list[float] = []
+        cf = [0.0, 0.0, 0.0]
+        ct = [0.0, 0.0, 0.0]
+        if self.coupled:
+            a = N_BASE
+            for j, (c, act) in enumerate(zip(self.coupled, self._coupled_active)):
+                b = a + c.n_state
+                if act:
+                    sd, F, Tq = c.deriv(y, R, y[a:b])
+                    self.coupled_force[j] = F
+                    self.coupled_torque[j] = Tq
+                    extra.extend(sd)
+                    cf[0] += F[0]; cf[1] += F[1]; cf[2] += F[2]
+                    ct[0] += Tq[0]; ct[1] += Tq[1]; ct[2] += Tq[2]
+                else:
+                    self.coupled_force[j] = self.coupled_torque[j] = (0.0, 0.0, 0.0)
+                    extra.extend([0.0] * c.n_state)
+                a = b
+            fn += cf[0]; fe += cf[1]; fd += cf[2]
+            tx += ct[0]; ty += ct[1]; tz += ct[2]
+        self.last_coupled_force = (cf[0], cf[1], cf[2])
+        self.last_coupled_torque = (ct[0], ct[1], ct[2])
+        m = self.m
+        Ix, Iy, Iz = self.Ix, self.Iy, self.Iz
+        tc = self.t_cmd
+        itm = 1.0 / self.tau_m
+        return [
+            vn, ve, vd,
+            fn / m, fe / m, fd / m + self.g,
+            0.5 * (-qx * p - qy * q - qz * r),
+            0.5 * (qw * p + qy * r - qz * q),
+            0.5 * (qw * q - qx * r + qz * p),
+            0.5 * (qw * r + qx * q - qy * p),
+            (tx - (Iz - Iy) * q * r) / Ix,
+            (ty - (Ix - Iz) * r * p) / Iy,
+            (tz - (Iy - Ix) * p * q) / Iz,
+            (tc[0] - t0) * itm, (tc[1] - t1) * itm, (tc[2] - t2) * itm, (tc[3] - t3) * itm,
+            *extra,
+        ]
+
+    def step(self, dt: float) -> None:
+        """One classical RK4 step of dt [s]; renormalises the quaternion."""
+        y = self.y
+        h2 = 0.5 * dt
+        k1 = self.deriv(y)
+        k2 = self.deriv([a + h2 * b for a, b in zip(y, k1)])
+        k3 = self.deriv([a + h2 * b for a, b in zip(y, k2)])
+        k4 = self.deriv([a + dt * b for a, b in zip(y, k3)])
+        h6 = dt / 6.0
+        y = [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(y, k1, k2, k3, k4)]
+        n = 1.0 / math.sqrt(y[6] * y[6] + y[7] * y[7] + y[8] * y[8] + y[9] * y[9])
+        y[6] *= n; y[7] *= n; y[8] *= n; y[9] *= n
+        self.y = y
+        # RK4-weighted mean acceleration over the step (used by lagged reaction models).
+        self.last_acc_ned = tuple(
+            (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) / 6.0 for i in (3, 4, 5)
+        )
+        # Report the coupled force/torque at the step's end state.
+        if self.coupled:
+            self.deriv(y)
+
+    # ---- views
+
+    @property
+    def pos_ned(self) -> tuple[float, float, float]:
+        return (self.y[0], self.y[1], self.y[2])
+
+    @property
+    def vel_ned(self) -> tuple[float, float, float]:
+        return (self.y[3], self.y[4], self.y[5])
+
+    @property
+    def quat(self) -> tuple[float, float, float, float]:
+        return (self.y[6], self.y[7], self.y[8], self.y[9])
+
+    @property
+    def rates(self) -> tuple[float, float, float]:
+        return (self.y[10], self.y[11], self.y[12])
+
+    @property
+    def motor_thrust_n(self) -> tuple[float, float, float, float]:
+        return (self.y[13], self.y[14], self.y[15], self.y[16])
+
+    def euler(self) -> tuple[float, float, float]:
+        return quat_to_euler(*self.quat)
