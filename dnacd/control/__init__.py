@@ -12,7 +12,9 @@ from .none import NoneController
 
 __all__ = ["CommonParams", "ControllerBase", "make_controller", "CONTROLLER_NAMES"]
 
-CONTROLLER_NAMES = ("none",)
+# dnac_feedback: f_hat fixed at zero (only the -K e - K_s sgn(e) + x_d_dot terms);
+# dnac_outer: outer layer adapts, inner layers stay random (no trainer).
+CONTROLLER_NAMES = ("none", "mrac", "dmrac", "dnac", "dnac_feedback", "dnac_outer")
 
 
 def make_controller(name: str, params: dict | None = None, *, authority: float = 0.2,
@@ -29,4 +31,24 @@ def make_controller(name: str, params: dict | None = None, *, authority: float =
         if params:
             raise ValueError(f"controller.none: unknown key(s) {sorted(params)}; 'none' takes no parameters")
         return NoneController(common)
+    if name in ("dnac", "dnac_feedback", "dnac_outer"):
+        from .dnac import DNAC, DNACParams, params_from_dict
+
+        if name == "dnac_feedback":
+            params = {**params, "adapt_outer": False, "train_inner": False}
+        elif name == "dnac_outer":
+            params = {**params, "train_inner": False}
+        c = DNAC(params_from_dict(DNACParams, params, "dnac"), common, seed=seed, lockstep=lockstep)
+        c.name = name
+        return c
+    if name == "mrac":
+        from .dnac import params_from_dict
+        from .mrac import MRAC, MRACParams
+
+        return MRAC(params_from_dict(MRACParams, params, "mrac"), common)
+    if name == "dmrac":
+        from .dnac import params_from_dict
+        from .mrac import DMRAC, DMRACParams
+
+        return DMRAC(params_from_dict(DMRACParams, params, "dmrac"), common, seed=seed, lockstep=lockstep)
     raise ValueError(f"controller name {name!r}: must be one of {', '.join(CONTROLLER_NAMES)}")

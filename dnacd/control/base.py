@@ -70,8 +70,9 @@ _ZERO2 = np.zeros(2)
 class ControllerBase(ABC):
     """Implements the safety shell of the contract; subclasses write ``_step``.
 
-    ``_step(dt_s, adapt, x, x_dot, x_d, x_d_dot, u_total)`` returns the raw
-    added torque (2,) [normalized]; ``adapt`` is False when dt is out of range.
+    ``_step(dt_s, adapt, x, x_dot, x_d, x_d_dot, u_total)`` gets each input as
+    a 2-tuple of finite floats and returns the raw added torque as a pair
+    [normalized torque]; ``adapt`` is False when dt is out of range.
     """
 
     name: str = "base"
@@ -83,44 +84,43 @@ class ControllerBase(ABC):
         self.fault_count = 0
         self.skipped_dt_count = 0
         self.steps = 0
-        self._last_out = np.zeros(2)
 
     # -- contract -----------------------------------------------------------
     def update(self, t_us: int, x, x_dot, x_d, x_d_dot, u_total) -> np.ndarray:
         """One control step. Returns the added torque (2,) [normalized torque]."""
-        x = np.asarray(x, dtype=float)
-        x_dot = np.asarray(x_dot, dtype=float)
-        x_d = np.asarray(x_d, dtype=float)
-        x_d_dot = np.asarray(x_d_dot, dtype=float)
-        u_total = np.asarray(u_total, dtype=float)
-        # One sum catches NaN and Inf in any input (NaN and Inf propagate).
-        s = float(x.sum() + x_dot.sum() + x_d.sum() + x_d_dot.sum() + u_total.sum())
-        if not math.isfinite(s) or x.shape != (2,) or u_total.shape != (2,):
+        try:
+            # Plain floats: for 2-vectors numpy's per-call overhead dominates.
+            xs = (float(x[0]), float(x[1]))
+            xds = (float(x_dot[0]), float(x_dot[1]))
+            xr = (float(x_d[0]), float(x_d[1]))
+            xrd = (float(x_d_dot[0]), float(x_d_dot[1]))
+            ut = (float(u_total[0]), float(u_total[1]))
+            t_us = int(t_us)
+        except (TypeError, ValueError, IndexError, OverflowError):
             return self._faulted()
-        if self._last_t_us is None:
-            dt_s = 0.0
-        else:
-            dt_s = (int(t_us) - self._last_t_us) * 1e-6
-        # A backwards clock (reboot) re-bases time; the step does not adapt.
-        self._last_t_us = int(t_us)
+        # One sum catches NaN and Inf in any input (both propagate through +).
+        if not math.isfinite(xs[0] + xs[1] + xds[0] + xds[1] + xr[0] + xr[1] + xrd[0] + xrd[1] + ut[0] + ut[1]):
+            return self._faulted()
+        last = self._last_t_us
+        dt_s = 0.0 if last is None else (t_us - last) * 1e-6
+        # A backwards clock (reboot) re-bases time; that step does not adapt.
+        self._last_t_us = t_us
         adapt = 0.0 < dt_s <= self.common.max_dt_s
         if not adapt and self.steps > 0:
             self.skipped_dt_count += 1
         self.steps += 1
         try:
-            u = self._step(dt_s, adapt, x, x_dot, x_d, x_d_dot, u_total)
-        except FloatingPointError:
+            u0, u1 = self._step(dt_s, adapt, xs, xds, xr, xrd, ut)
+            u0 = float(u0)
+            u1 = float(u1)
+        except (FloatingPointError, OverflowError, ValueError):
             return self._faulted()
-        a = self.common.authority
-        u0 = float(u[0])
-        u1 = float(u[1])
-        if not (math.isfinite(u0) and math.isfinite(u1)) or not self._weights_finite():
+        if not math.isfinite(u0 + u1) or not self._weights_finite():
             return self._faulted()
         self.fault = False
-        out = self._last_out
-        out[0] = a if u0 > a else (-a if u0 < -a else u0)
-        out[1] = a if u1 > a else (-a if u1 < -a else u1)
-        return out.copy()
+        a = self.common.authority
+        return np.array((a if u0 > a else (-a if u0 < -a else u0),
+                         a if u1 > a else (-a if u1 < -a else u1)))
 
     def reset(self) -> None:
         """Back to the initial state."""
@@ -129,7 +129,6 @@ class ControllerBase(ABC):
         self.fault_count = 0
         self.skipped_dt_count = 0
         self.steps = 0
-        self._last_out = np.zeros(2)
         self._reset()
 
     def snapshot(self) -> dict:

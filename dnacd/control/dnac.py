@@ -1,0 +1,306 @@
+"""DNAC: the paper's Deep Nonlinear Adaptive Controller (Section II, V-A).
+
+Model (per axis [roll, pitch]): x_dot = f(x) + g u, f unknown, g taken as g_hat.
+f_hat(x) = W_hat^T Phi_hat(x), Phi_hat: R^2 -> R^8 (2->3 tanh, 3->4 log-sigmoid,
+4->8 tanh), W_hat (8 x 2) from zero.
+
+Control law (fast path, every step)::
+
+    e = x - x_d
+    u = g_hat^-1 ( -K e - K_s sgn(e) + x_d_dot - f_hat(x) )
+
+Outer-layer law (fast path, every step, explicit Euler over the measured dt)::
+
+    W_hat <- Proj( W_hat + Gamma_W Phi_hat(x) e^T dt )
+
+Why e = x - x_d (the paper writes e = x_d - x, but its laws are consistent
+only with this sign). Let f = W^T Phi + eps and W~ = W - W_hat. Then
+e_dot = x_dot - x_d_dot = f + g u - x_d_dot, and with the law above (g = g_hat)::
+
+    e_dot = W~^T Phi - K e - K_s sgn(e) + eps.
+
+Take V = 1/2 e^T e + 1/2 tr(W~^T Gamma^-1 W~). With W~_dot = -W_hat_dot::
+
+    V_dot = e^T W~^T Phi - K |e|^2 - K_s |e|_1 + e^T eps - tr(W~^T Gamma^-1 W_hat_dot)
+
+and W_hat_dot = Gamma Phi e^T makes the last term -tr(W~^T Phi e^T) =
+-e^T W~^T Phi, which cancels the first: V_dot = -K|e|^2 - K_s|e|_1 + e^T eps,
+negative outside a ball set by eps. With e = x_d - x the same law would make
+the cross term +2 e^T W~^T Phi (it adds instead of cancelling): the adaptation
+then drives W_hat away (the closed-loop test flips the sign to show it).
+
+Projection: the paper's law has no robustness term, so under noise and an
+approximation error eps W_hat can drift without bound. After each Euler step
+W_hat is projected onto the Frobenius ball ||W_hat||_F <= w_max. Euclidean
+projection onto a convex set containing the ideal W is non-expansive, so it
+never increases ||W~||_F: the Lyapunov argument above still holds for every
+ideal W inside the ball, and W_hat stays bounded (a discrete-time form of the
+projection operator of Ioannou & Sun / Lavretsky & Wise).
+
+Inner layers (slow timescale): a replay buffer collects M samples
+B_k = [x_dot_k, x_k, g_hat u_k] with u_k the TOTAL torque the autopilot
+applied. When full, it is handed to the trainer (M/S_b shuffled batches, N_e
+epochs, one Adam step per batch on the smooth-L1 loss between
+W_hat^T Phi(x_k) + g_hat u_k and x_dot_k, W_hat held fixed). The new inner
+weights take effect per :class:`~dnacd.control.trainer.ApplyRule`; then the
+next buffer starts filling (the paper's t_{j-1}: "the time the last update to
+the inner-layer features completed").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .base import CommonParams, ControllerBase
+from .features import FeatureNet
+from .trainer import ApplyRule, TrainConfig, TrainJob, make_trainer
+
+
+@dataclass(frozen=True)
+class DNACParams:
+    """DNAC parameters; defaults are the paper's Table I where it gives them.
+
+    K: feedback gain [1/s]. K_s: sign-term gain [rad/s]. g_hat: control
+    effectiveness [(rad/s) per normalized torque], diagonal (one value for both
+    axes). gamma_w: outer-layer learning gain Gamma_W. memory: replay buffer
+    size M [samples]. batch_size: S_b. epochs: N_e. lr: Adam learning rate.
+    beta: smooth-L1 beta [rad/s]. sizes/activations: Phi_hat. w_max: radius of
+    the projection ball for W_hat (Frobenius norm). adapt_outer: False freezes
+    W_hat at zero (f_hat = 0: "feedback only" ablation). train_inner: False
+    keeps the random inner layers ("outer layer only" ablation).
+    apply_delay_ms: FCU time from a full buffer to its weights taking effect.
+    trainer: "process" | "thread" | "inline". trainer_timeout_s: how long the
+    deadline step waits in lockstep before declaring the trainer hung.
+    outer_sign: +1 (the Lyapunov-consistent law). -1 flips the update law's
+    sign, i.e. the paper's printed e = x_d - x; it exists only so that a test
+    can show that sign diverges. Never use it in flight.
+    """
+
+    K: float = 10.0
+    K_s: float = 0.001
+    g_hat: float = 100.0
+    gamma_w: float = 10.0
+    memory: int = 100
+    batch_size: int = 20
+    epochs: int = 5
+    lr: float = 1e-3
+    beta: float = 1.0
+    sizes: tuple = (2, 3, 4, 8)
+    activations: tuple = ("tanh", "logsigmoid", "tanh")
+    w_max: float = 50.0
+    adapt_outer: bool = True
+    train_inner: bool = True
+    apply_delay_ms: float = 20.0
+    trainer: str = "process"
+    trainer_timeout_s: float = 5.0
+    outer_sign: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.outer_sign not in (1.0, -1.0):
+            raise ValueError(f"dnac.outer_sign={self.outer_sign!r}: must be 1 or -1")
+        checks = {
+            "K": self.K >= 0, "K_s": self.K_s >= 0, "g_hat": self.g_hat > 0,
+            "gamma_w": self.gamma_w >= 0, "memory": self.memory >= 1,
+            "batch_size": 1 <= self.batch_size <= self.memory,
+            "epochs": self.epochs >= 1, "lr": self.lr > 0, "beta": self.beta > 0,
+            "w_max": self.w_max > 0, "apply_delay_ms": self.apply_delay_ms >= 0,
+            "trainer_timeout_s": self.trainer_timeout_s > 0,
+        }
+        for k, ok in checks.items():
+            if not ok:
+                raise ValueError(f"dnac.{k}={getattr(self, k)!r} is out of range")
+        if self.memory % self.batch_size:
+            raise ValueError(f"dnac.memory={self.memory} must be a multiple of batch_size={self.batch_size}")
+        if tuple(self.sizes)[0] != 2:
+            raise ValueError(f"dnac.sizes={self.sizes!r}: the input is x = [roll, pitch], so sizes[0] must be 2")
+
+
+def params_from_dict(cls, d: dict, section: str):
+    """Build a frozen params dataclass from a config table, naming bad keys."""
+    known = {f.name: f for f in fields(cls)}
+    kw = {}
+    for k, v in d.items():
+        if k not in known:
+            raise ValueError(f"controller.{section}: unknown key {k!r}; allowed: {', '.join(sorted(known))}")
+        default = known[k].default
+        if isinstance(default, bool):
+            if not isinstance(v, bool):
+                raise ValueError(f"controller.{section}.{k}={v!r}: must be true or false")
+        elif isinstance(default, (int, float)) and not isinstance(default, bool):
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f"controller.{section}.{k}={v!r}: must be a number")
+            if isinstance(default, int) and not isinstance(default, bool) and not float(v).is_integer():
+                raise ValueError(f"controller.{section}.{k}={v!r}: must be an integer")
+            v = type(default)(v)
+        elif isinstance(default, tuple):
+            if not isinstance(v, (list, tuple)):
+                raise ValueError(f"controller.{section}.{k}={v!r}: must be a list")
+            v = tuple(v)
+        elif isinstance(default, str) and not isinstance(v, str):
+            raise ValueError(f"controller.{section}.{k}={v!r}: must be a string")
+        kw[k] = v
+    return cls(**kw)
+
+
+def _sgn(v: float) -> float:
+    return 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
+
+
+class DNAC(ControllerBase):
+    """The paper's controller behind the common contract (see base.py)."""
+
+    name = "dnac"
+
+    def __init__(self, params: DNACParams | None = None, common: CommonParams | None = None,
+                 seed: int = 0, lockstep: bool = False):
+        super().__init__(common)
+        self.p = params or DNACParams()
+        self.seed = int(seed)
+        self.lockstep = bool(lockstep)
+        self._init_state()
+
+    # -- state ----------------------------------------------------------------
+    def _init_state(self) -> None:
+        p = self.p
+        self.net = FeatureNet(p.sizes, p.activations, seed=self.seed)
+        # W_hat as rows [w_roll, w_pitch] of Python floats (fast path; see features.py).
+        self._W = [[0.0, 0.0] for _ in range(self.net.n_out)]
+        self.f_hat = (0.0, 0.0)
+        self._buf: list = []  # rows [x_dot(2), x(2), g_hat*u_total(2)]
+        self.cycles = 0
+        self.last_loss = float("nan")
+        self.last_train_s = float("nan")
+        self.trainer = None
+        self._rule = ApplyRule(int(p.apply_delay_ms * 1000), wait=self.lockstep, timeout_s=p.trainer_timeout_s)
+        if p.train_inner and p.adapt_outer:
+            cfg = TrainConfig(sizes=tuple(p.sizes), activations=tuple(p.activations), lr=p.lr,
+                              beta=p.beta, batch_size=p.batch_size, epochs=p.epochs, seed=self.seed)
+            self.trainer = make_trainer(p.trainer, cfg, self.net.get_weights())
+        self._debug_next = ""
+
+    @property
+    def W(self) -> np.ndarray:
+        """W_hat (n_features x 2), a copy."""
+        return np.array(self._W)
+
+    @W.setter
+    def W(self, value) -> None:
+        v = np.asarray(value, dtype=float)
+        if v.shape != (self.net.n_out, 2):
+            raise ValueError(f"W_hat shape {v.shape} != {(self.net.n_out, 2)}")
+        self._W = v.tolist()
+
+    def _reset(self) -> None:
+        self.close()
+        self._init_state()
+
+    def close(self) -> None:
+        if self.trainer is not None:
+            self.trainer.close()
+            self.trainer = None
+
+    # -- fast path --------------------------------------------------------------
+    def _step(self, dt_s, adapt, x, x_dot, x_d, x_d_dot, u_total):
+        p = self.p
+        e0 = x[0] - x_d[0]
+        e1 = x[1] - x_d[1]
+        phi = self.net.forward_fast(x)
+        W = self._W
+        f0 = 0.0
+        f1 = 0.0
+        for ph, w in zip(phi, W):  # f_hat = W_hat^T Phi
+            f0 += w[0] * ph
+            f1 += w[1] * ph
+        self.f_hat = (f0, f1)
+        g = p.g_hat
+        u0 = (-p.K * e0 - p.K_s * _sgn(e0) + x_d_dot[0] - f0) / g
+        u1 = (-p.K * e1 - p.K_s * _sgn(e1) + x_d_dot[1] - f1) / g
+        if adapt and p.adapt_outer:
+            k = p.outer_sign * p.gamma_w * dt_s
+            ke0 = k * e0
+            ke1 = k * e1
+            nn = 0.0
+            for ph, w in zip(phi, W):  # W_hat += Gamma_W Phi e^T dt
+                w0 = w[0] + ph * ke0
+                w1 = w[1] + ph * ke1
+                w[0] = w0
+                w[1] = w1
+                nn += w0 * w0 + w1 * w1
+            if nn > p.w_max * p.w_max:  # projection onto ||W_hat||_F <= w_max
+                scale = p.w_max / math.sqrt(nn)
+                for w in W:
+                    w[0] *= scale
+                    w[1] *= scale
+        if self.trainer is not None:
+            self._slow_timescale(x, x_dot, u_total)
+        return u0, u1
+
+    def _slow_timescale(self, x, x_dot, u_total) -> None:
+        t_us = self._last_t_us
+        if self._rule.t_fill_us is not None:
+            res = self._rule.check(t_us, self.trainer)
+            if res is not None:
+                self._apply(res)
+            return  # one buffer in flight; the next fills after it is applied
+        g = self.p.g_hat
+        buf = self._buf
+        buf.append((x_dot[0], x_dot[1], x[0], x[1], g * u_total[0], g * u_total[1]))
+        if len(buf) == self.p.memory:
+            b = np.array(buf)
+            self._buf = []
+            job = TrainJob(self.cycles, self.W, b[:, 2:4].copy(), b[:, 4:6].copy(), b[:, 0:2].copy(),
+                           debug=self._debug_next)
+            self._debug_next = ""
+            self.trainer.submit(job)
+            self._rule.start(t_us)
+
+    def _apply(self, res) -> None:
+        if res.error or not res.weights:
+            self.last_loss = float("nan")
+            return
+        cand = [np.asarray(w, dtype=float) for w in res.weights]
+        if all(np.isfinite(w).all() for w in cand):
+            self.net.set_weights(cand)
+            self.cycles += 1
+            self.last_loss = res.mean_loss
+            self.last_train_s = res.train_s
+
+    # -- contract extras -----------------------------------------------------------
+    def _weights_finite(self) -> bool:
+        # Called every step, so cheap: the projection bounds W_hat, and new inner
+        # weights are checked before they are swapped in, so a non-finite weight
+        # shows up as a non-finite f_hat = W_hat^T Phi.
+        return math.isfinite(self.f_hat[0] + self.f_hat[1])
+
+    def _recover(self) -> None:
+        # A non-finite W_hat cannot be trusted: restart the outer layer from zero.
+        self._W = [[0.0, 0.0] for _ in range(self.net.n_out)]
+
+    def _snapshot(self) -> dict:
+        return {
+            "f_hat_roll": float(self.f_hat[0]),
+            "f_hat_pitch": float(self.f_hat[1]),
+            "w_norm": math.sqrt(sum(w0 * w0 + w1 * w1 for w0, w1 in self._W)),
+            "trainer_cycles": self.cycles,
+            "last_loss": self.last_loss,
+            "last_train_s": self.last_train_s,
+            "buffer_fill": len(self._buf),
+            "training_pending": self._rule.t_fill_us is not None,
+        }
+
+    def health(self) -> dict:
+        if self.trainer is None:
+            return {"trainer_alive": True, "trainer_busy_s": 0.0, "trainer_cycles": self.cycles}
+        h = self.trainer.health()
+        h["trainer_cycles"] = self.cycles
+        return h
+
+    def debug_trainer(self, action: str) -> None:
+        """Fault injection for tests: the next training job makes the worker
+        'crash' (exit) or 'hang' (sleep forever). Process trainer only."""
+        if action not in ("crash", "hang"):
+            raise ValueError(f"debug_trainer action {action!r}: must be crash or hang")
+        self._debug_next = action

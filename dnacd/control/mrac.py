@@ -1,0 +1,288 @@
+"""MRAC and Deep MRAC baselines (Joshi & Chowdhary), as augmentations.
+
+Per axis i (roll, pitch), the closed loop of the autopilot's PID is taken to
+behave like a second-order reference model driven by the target::
+
+    xrm_ddot = omega^2 (x_d - xrm) - 2 zeta omega xrm_dot
+
+and the plant as x_ddot = (that loop) + b_hat (u_ad + Delta(z)), with Delta an
+unknown matched uncertainty of the state z = [roll, pitch, roll_rate,
+pitch_rate]. The adaptive element estimates Delta = W^T sigma(z) and cancels
+it::
+
+    u_ad = -W^T sigma(z)                          [normalized torque]
+    e_i = [x_i - xrm_i, x_dot_i - xrm_dot_i]
+    W[:, i] <- Proj( W[:, i] + Gamma dt sigma(z) (e_i^T P B) )
+
+with A = [[0, 1], [-omega^2, -2 zeta omega]], B = [0, 1]^T and P solving
+A^T P + P A = -I. Lyapunov: V = sum_i e_i^T P e_i + tr(W~^T Gamma^-1 W~) gives
+V_dot = -sum_i |e_i|^2 when the update has the sign above (e = x - xrm).
+Projection onto ||W||_F <= w_max, as in DNAC (see dnac.py).
+
+- ``mrac``: sigma = [1, z, Gaussian RBFs on (roll, pitch)] (fixed features).
+- ``dmrac``: sigma = [Phi_theta(z), 1], a DNN whose inner layers are retrained
+  in batches (the DMRAC recipe): a replay buffer stores (z_k, y_k) with
+  y_k = W^T sigma(z_k) the adaptive element's estimate at collection time; the
+  trainer fits Phi_theta so that W^T [Phi_theta(z_k), 1] matches y_k with W
+  fixed, then the features are swapped in by the same apply rule as DNAC.
+
+W is adapted directly in normalized-torque units: the unknown effectiveness
+b_hat [rad/s^2 per normalized torque] only scales the ideal W, so it is folded
+into the gain ``gamma`` (any b_hat > 0 keeps the sign of the law).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import CommonParams, ControllerBase
+from .features import FeatureNet
+from .trainer import ApplyRule, TrainConfig, TrainJob, make_trainer
+
+
+def lyapunov_p(omega: float, zeta: float) -> np.ndarray:
+    """P = P^T > 0 solving A^T P + P A = -I for the 2x2 reference model."""
+    a = np.array([[0.0, 1.0], [-omega * omega, -2.0 * zeta * omega]])
+    # Unknowns p11, p12, p22; A^T P + P A = -I written as a 3x3 linear system.
+    m = np.array([
+        [2 * a[0, 0], 2 * a[1, 0], 0.0],
+        [a[0, 1], a[0, 0] + a[1, 1], a[1, 0]],
+        [0.0, 2 * a[0, 1], 2 * a[1, 1]],
+    ])
+    p11, p12, p22 = np.linalg.solve(m, np.array([-1.0, 0.0, -1.0]))
+    return np.array([[p11, p12], [p12, p22]])
+
+
+@dataclass(frozen=True)
+class MRACParams:
+    """omega_rm: reference-model natural frequency [rad/s]; zeta_rm: its
+    damping; gamma: adaptation gain [normalized torque per (rad s) per unit
+    feature]; w_max: projection radius; rbf_n: RBF centres per axis on a grid
+    over [-rbf_range, rbf_range] rad (roll x pitch); rbf_width: Gaussian width
+    [rad]; rate_scale: z's rates are divided by this [rad/s] so the features
+    see O(1) inputs."""
+
+    omega_rm: float = 12.0
+    zeta_rm: float = 0.9
+    gamma: float = 2.0
+    w_max: float = 2.0
+    rbf_n: int = 3
+    rbf_range: float = 0.3
+    rbf_width: float = 0.15
+    rate_scale: float = 2.0
+
+    def __post_init__(self) -> None:
+        for k in ("omega_rm", "zeta_rm", "w_max", "rbf_width", "rate_scale"):
+            if not getattr(self, k) > 0:
+                raise ValueError(f"mrac.{k}={getattr(self, k)!r}: must be > 0")
+        if self.gamma < 0 or self.rbf_n < 1 or self.rbf_range < 0:
+            raise ValueError("mrac: gamma >= 0, rbf_n >= 1, rbf_range >= 0 required")
+
+
+@dataclass(frozen=True)
+class DMRACParams(MRACParams):
+    """MRAC's keys plus the DNN: sizes (input 4 = [roll, pitch, rates]),
+    activations, memory/batch_size/epochs/lr/beta (as DNAC), apply_delay_ms,
+    trainer, trainer_timeout_s."""
+
+    sizes: tuple = (4, 8, 8, 8)
+    activations: tuple = ("tanh", "tanh", "tanh")
+    memory: int = 100
+    batch_size: int = 20
+    epochs: int = 5
+    lr: float = 1e-3
+    beta: float = 1.0
+    apply_delay_ms: float = 20.0
+    trainer: str = "process"
+    trainer_timeout_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if tuple(self.sizes)[0] != 4:
+            raise ValueError(f"dmrac.sizes={self.sizes!r}: input is [roll, pitch, roll_rate, pitch_rate], sizes[0] must be 4")
+        if self.memory % self.batch_size or self.batch_size < 1:
+            raise ValueError(f"dmrac.memory={self.memory} must be a multiple of batch_size={self.batch_size}")
+
+
+class _RefModelMRAC(ControllerBase):
+    """Shared reference model and Lyapunov law; subclasses give sigma(z)."""
+
+    def __init__(self, params, common: CommonParams | None = None):
+        super().__init__(common)
+        self.p = params
+        P = lyapunov_p(params.omega_rm, params.zeta_rm)
+        self._pb = P[:, 1].copy()  # P B with B = [0, 1]^T
+        self._init_rm()
+
+    def _init_rm(self) -> None:
+        self.xrm = None
+        self.xrm_dot = np.zeros(2)
+        self.W = np.zeros((self.n_features(), 2))
+        self.nu = np.zeros(2)
+
+    def n_features(self) -> int:
+        raise NotImplementedError
+
+    def sigma(self, z: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _step(self, dt_s, adapt, x, x_dot, x_d, x_d_dot, u_total):
+        p = self.p
+        x = np.array(x)
+        x_dot = np.array(x_dot)
+        x_d = np.array(x_d)
+        if self.xrm is None or not adapt:
+            # Start (or restart after a gap / clock reset) the model at the vehicle.
+            self.xrm = x.copy()
+            self.xrm_dot = x_dot.copy()
+        z = np.concatenate((x, x_dot / p.rate_scale))
+        s = self.sigma(z)
+        self.nu = s @ self.W
+        if adapt:
+            w2 = p.omega_rm * p.omega_rm
+            acc = w2 * (x_d - self.xrm) - 2.0 * p.zeta_rm * p.omega_rm * self.xrm_dot
+            self.xrm_dot = self.xrm_dot + acc * dt_s  # semi-implicit Euler
+            self.xrm = self.xrm + self.xrm_dot * dt_s
+            e0 = x - self.xrm
+            e1 = x_dot - self.xrm_dot
+            r = e0 * self._pb[0] + e1 * self._pb[1]  # e_i^T P B per axis
+            self.W += (p.gamma * dt_s) * np.outer(s, r)
+            n = math.sqrt(float(np.vdot(self.W, self.W)))
+            if n > p.w_max:
+                self.W *= p.w_max / n
+            self._after_update(z, s, x)
+        return -self.nu[0], -self.nu[1]
+
+    def _after_update(self, z, s, x) -> None:
+        pass
+
+    def _reset(self) -> None:
+        self._init_rm()
+
+    def _weights_finite(self) -> bool:
+        return bool(np.isfinite(self.W).all())
+
+    def _recover(self) -> None:
+        self.W[:] = 0.0
+        self.xrm = None
+
+    def _snapshot(self) -> dict:
+        return {"f_hat_roll": float(self.nu[0]), "f_hat_pitch": float(self.nu[1]),
+                "w_norm": float(np.linalg.norm(self.W))}
+
+
+class MRAC(_RefModelMRAC):
+    """MRAC with fixed RBF features (see module docstring)."""
+
+    name = "mrac"
+
+    def __init__(self, params: MRACParams | None = None, common: CommonParams | None = None):
+        p = params or MRACParams()
+        g = np.linspace(-p.rbf_range, p.rbf_range, p.rbf_n) if p.rbf_n > 1 else np.zeros(1)
+        self._centres = np.array([(a, b) for a in g for b in g])
+        self._inv2w2 = 1.0 / (2.0 * p.rbf_width * p.rbf_width)
+        super().__init__(p, common)
+
+    def n_features(self) -> int:
+        return 1 + 4 + len(self._centres)
+
+    def sigma(self, z: np.ndarray) -> np.ndarray:
+        d = self._centres - z[:2]
+        rbf = np.exp(-(d * d).sum(axis=1) * self._inv2w2)
+        return np.concatenate(((1.0,), z, rbf))
+
+
+class DMRAC(_RefModelMRAC):
+    """Deep MRAC: the MRAC law on retrained DNN features (module docstring)."""
+
+    name = "dmrac"
+
+    def __init__(self, params: DMRACParams | None = None, common: CommonParams | None = None,
+                 seed: int = 0, lockstep: bool = False):
+        p = params or DMRACParams()
+        self.seed = int(seed)
+        self.net = FeatureNet(p.sizes, p.activations, seed=self.seed)
+        self.lockstep = lockstep
+        super().__init__(p, common)
+        self._init_training()
+
+    def _init_training(self) -> None:
+        p = self.p
+        self._buf = np.zeros((p.memory, 6))  # [z(4), y(2)]
+        self._n = 0
+        self.cycles = 0
+        self.last_loss = float("nan")
+        self._rule = ApplyRule(int(p.apply_delay_ms * 1000), wait=self.lockstep, timeout_s=p.trainer_timeout_s)
+        cfg = TrainConfig(sizes=tuple(p.sizes), activations=tuple(p.activations), lr=p.lr, beta=p.beta,
+                          batch_size=p.batch_size, epochs=p.epochs, seed=self.seed)
+        self.trainer = make_trainer(p.trainer, cfg, self.net.get_weights())
+        self._debug_next = ""
+
+    def n_features(self) -> int:
+        return self.net.n_out + 1
+
+    def sigma(self, z: np.ndarray) -> np.ndarray:
+        return np.concatenate((self.net.forward(z), (1.0,)))
+
+    def _after_update(self, z, s, x) -> None:
+        t_us = self._last_t_us
+        if self._rule.t_fill_us is not None:
+            res = self._rule.check(t_us, self.trainer)
+            if res is not None and not res.error and res.weights:
+                cand = [np.asarray(w, dtype=float) for w in res.weights]
+                if all(np.isfinite(w).all() for w in cand):
+                    self.net.set_weights(cand)
+                    self.cycles += 1
+                    self.last_loss = res.mean_loss
+            return
+        row = self._buf[self._n]
+        row[0:4] = z
+        row[4:6] = self.nu
+        self._n += 1
+        if self._n == self.p.memory:
+            b = self._buf
+            W = self.W.copy()
+            n_phi = self.net.n_out
+            # pred = Phi(z) @ W[:n_phi] + W[n_phi] (the bias feature), target = y.
+            job = TrainJob(self.cycles, W[:n_phi], b[:, 0:4].copy(), np.tile(W[n_phi], (self.p.memory, 1)),
+                           b[:, 4:6].copy(), debug=self._debug_next)
+            self._debug_next = ""
+            self._n = 0
+            self.trainer.submit(job)
+            self._rule.start(t_us)
+
+    def _reset(self) -> None:
+        self.close()
+        self.net = FeatureNet(self.p.sizes, self.p.activations, seed=self.seed)
+        super()._reset()
+        self._init_training()
+
+    def close(self) -> None:
+        if getattr(self, "trainer", None) is not None:
+            self.trainer.close()
+            self.trainer = None
+
+    def _weights_finite(self) -> bool:
+        return super()._weights_finite() and self.net.finite()
+
+    def _snapshot(self) -> dict:
+        d = super()._snapshot()
+        d.update({"trainer_cycles": self.cycles, "last_loss": self.last_loss, "buffer_fill": self._n,
+                  "training_pending": self._rule.t_fill_us is not None})
+        return d
+
+    def health(self) -> dict:
+        if self.trainer is None:
+            return {"trainer_alive": True, "trainer_busy_s": 0.0, "trainer_cycles": self.cycles}
+        h = self.trainer.health()
+        h["trainer_cycles"] = self.cycles
+        return h
+
+    def debug_trainer(self, action: str) -> None:
+        """Fault injection for tests (see DNAC.debug_trainer)."""
+        if action not in ("crash", "hang"):
+            raise ValueError(f"debug_trainer action {action!r}: must be crash or hang")
+        self._debug_next = action

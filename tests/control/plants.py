@@ -1,0 +1,66 @@
+"""Analytic plants for closed-loop controller tests (no MAVLink, no sim_link).
+
+first_order: the paper's model, x_dot = f(x) + g u, with an f the controller
+does not know. second_order: an autopilot-like loop, x_ddot = PID(x_d - x) +
+b (u + Delta(x)), where u is the added torque and Delta a matched disturbance
+[normalized torque] (what the augmentation is for).
+"""
+
+import math
+
+import numpy as np
+
+
+def f_unknown(x):
+    """The drift the controller must learn [rad/s]."""
+    return np.array([1.5 + 2.0 * math.sin(2.0 * x[1]), -1.0 + 1.5 * math.cos(3.0 * x[0])])
+
+
+def reference(t):
+    """x_d [rad], x_d_dot [rad/s]: 0.3 rad sinusoids at 0.25 Hz and 0.2 Hz."""
+    w1, w2 = 2 * math.pi * 0.25, 2 * math.pi * 0.2
+    return (np.array([0.3 * math.sin(w1 * t), 0.3 * math.cos(w2 * t)]),
+            np.array([0.3 * w1 * math.cos(w1 * t), -0.3 * w2 * math.sin(w2 * t)]))
+
+
+def run_first_order(ctrl, duration_s=60.0, dt_s=0.004, g=100.0, settle_s=30.0):
+    """Closed loop x_dot = f(x) + g u (controller alone). Returns (RMS |e| [rad]
+    after settle_s, outputs array)."""
+    x = np.zeros(2)
+    u = np.zeros(2)
+    errs, outs = [], []
+    n = int(duration_s / dt_s)
+    for k in range(n):
+        t = k * dt_s
+        x_d, x_d_dot = reference(t)
+        x_dot = f_unknown(x) + g * u
+        u = ctrl.update(int(round(t * 1e6)), x, x_dot, x_d, x_d_dot, u)
+        outs.append(u)
+        x = x + dt_s * (f_unknown(x) + g * u)
+        if t >= settle_s:
+            errs.append(np.linalg.norm(x - x_d))
+    return float(np.sqrt(np.mean(np.square(errs)))), np.array(outs)
+
+
+def delta(x):
+    """Matched disturbance [normalized torque]: an offset weight plus a state-dependent part."""
+    return np.array([0.06 + 0.03 * math.sin(2.0 * x[0]), -0.04 + 0.02 * x[1]])
+
+
+def run_second_order(ctrl, duration_s=40.0, dt_s=0.004, b=200.0, settle_s=20.0, kp=144.0, kd=21.6):
+    """x_ddot = kp (x_d - x) + kd (x_d_dot - x_dot) + b (u + Delta(x)). Returns RMS |e| [rad] after settle_s."""
+    x = np.zeros(2)
+    v = np.zeros(2)
+    u = np.zeros(2)
+    errs = []
+    for k in range(int(duration_s / dt_s)):
+        t = k * dt_s
+        x_d, x_d_dot = reference(t)
+        u_pid = (kp * (x_d - x) + kd * (x_d_dot - v)) / b
+        u = ctrl.update(int(round(t * 1e6)), x, v, x_d, x_d_dot, u_pid + u)
+        acc = b * (u_pid + u + delta(x))
+        v = v + dt_s * acc
+        x = x + dt_s * v
+        if t >= settle_s:
+            errs.append(np.linalg.norm(x - x_d))
+    return float(np.sqrt(np.mean(np.square(errs))))

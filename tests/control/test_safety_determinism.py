@@ -1,0 +1,141 @@
+"""Safety shell (NaN/Inf/dt, clamp, fault flag) and bit-identical determinism."""
+
+import math
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from dnacd.control import CONTROLLER_NAMES, make_controller
+
+from .plants import run_first_order
+
+GOOD = dict(x=(0.1, -0.1), x_dot=(0.0, 0.1), x_d=(0.0, 0.0), x_d_dot=(0.0, 0.0), u_total=(0.01, 0.0))
+
+
+def _params(name):
+    return {"trainer": "inline"} if name in ("dnac", "dmrac") else {}
+
+
+@pytest.mark.parametrize("name", CONTROLLER_NAMES)
+@pytest.mark.parametrize("bad_field", ["x", "x_dot", "x_d", "x_d_dot", "u_total"])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_non_finite_input_faults_with_zero_output_then_recovers(name, bad_field, bad):
+    c = make_controller(name, _params(name))
+    t = 0
+    for _ in range(5):
+        t += 4000
+        c.update(t, **GOOD)
+    args = dict(GOOD)
+    args[bad_field] = (bad, 0.0)
+    t += 4000
+    u = c.update(t, **args)
+    assert c.fault and np.array_equal(u, np.zeros(2))
+    t += 4000
+    u = c.update(t, **GOOD)
+    assert not c.fault and np.all(np.isfinite(u))
+    if name != "none":
+        assert np.any(u != 0.0)
+    c.close()
+
+
+@pytest.mark.parametrize("name", CONTROLLER_NAMES)
+def test_garbage_shapes_fault_not_crash(name):
+    c = make_controller(name, _params(name))
+    for bad in (None, (), (0.1,), "ab", (object(), 1.0)):
+        u = c.update(0, bad, (0, 0), (0, 0), (0, 0), (0, 0))
+        assert c.fault and np.array_equal(u, np.zeros(2))
+    c.close()
+
+
+@pytest.mark.parametrize("name", ["dnac", "dmrac", "mrac"])
+def test_non_finite_weights_fault_and_reset_the_outer_layer(name):
+    c = make_controller(name, _params(name))
+    c.update(0, **GOOD)
+    if name == "dnac":
+        c.W = np.full((8, 2), np.nan)
+    else:
+        c.W[:] = np.nan
+    u = c.update(4000, **GOOD)
+    assert c.fault and np.array_equal(u, np.zeros(2))
+    u = c.update(8000, **GOOD)
+    assert not c.fault and np.all(np.isfinite(u))
+    c.close()
+
+
+@pytest.mark.parametrize("name", ["dnac", "mrac", "dmrac"])
+def test_bad_dt_skips_adaptation_but_still_answers(name):
+    c = make_controller(name, _params(name), max_dt_s=0.05)
+    c.update(1_000_000, **GOOD)
+    c.update(1_004_000, **GOOD)
+    W = np.array(c.W, copy=True)
+    for t in (1_004_000, 900_000, 900_000 + 10_000_000):  # dt = 0, backwards (reboot), 10 s gap
+        u = c.update(t, **GOOD)
+        np.testing.assert_array_equal(c.W, W)
+        assert np.all(np.isfinite(u)) and not c.fault
+    assert c.skipped_dt_count == 3
+    c.update(900_000 + 10_004_000, **GOOD)  # a good dt adapts again
+    assert not np.array_equal(c.W, W)
+    c.close()
+
+
+@pytest.mark.parametrize("name", CONTROLLER_NAMES)
+def test_output_never_exceeds_authority(name):
+    c = make_controller(name, _params(name), authority=0.05)
+    rng = np.random.default_rng(0)
+    for k in range(400):
+        x = rng.uniform(-3, 3, 2)
+        u = c.update(k * 4000, x, rng.uniform(-50, 50, 2), rng.uniform(-3, 3, 2), rng.uniform(-50, 50, 2),
+                     rng.uniform(-1, 1, 2))
+        assert np.all(np.abs(u) <= 0.05)
+    c.close()
+
+
+def test_same_seed_same_inputs_bit_identical_inline_and_process_trainers():
+    """Training included: two inline runs, and a run with the worker process in
+    lockstep mode, give bit-identical outputs."""
+    outs = []
+    for trainer, lockstep in (("inline", False), ("inline", False), ("process", True)):
+        c = make_controller("dnac", {"trainer": trainer}, seed=7, lockstep=lockstep)
+        _, o = run_first_order(c, duration_s=8.0, settle_s=0.0)
+        assert c.cycles >= 10
+        c.close()
+        outs.append(o)
+    assert np.array_equal(outs[0], outs[1])
+    assert np.array_equal(outs[0], outs[2])
+    c = make_controller("dnac", {"trainer": "inline"}, seed=8)
+    _, o = run_first_order(c, duration_s=8.0, settle_s=0.0)
+    assert not np.array_equal(outs[0], o)  # a different seed does differ
+
+
+def test_reset_restarts_the_same_run():
+    c = make_controller("dnac", {"trainer": "inline"}, seed=2)
+    _, a = run_first_order(c, duration_s=3.0, settle_s=0.0)
+    c.reset()
+    _, b = run_first_order(c, duration_s=3.0, settle_s=0.0)
+    assert np.array_equal(a, b)
+    c.close()
+
+
+def test_process_trainer_crash_and_hang_show_in_health():
+    c = make_controller("dnac", {"trainer": "process", "memory": 20, "batch_size": 10, "trainer_timeout_s": 0.5},
+                        lockstep=True)
+    t = 0
+    for _ in range(30):
+        t += 4000
+        c.update(t, **GOOD)
+    assert c.health()["trainer_alive"] and c.cycles == 1
+    c.debug_trainer("hang")
+    for _ in range(30):
+        t += 4000
+        c.update(t, **GOOD)  # the deadline step waits 0.5 s then gives up; the others go on
+    h = c.health()
+    assert h["trainer_alive"] and h["trainer_busy_s"] > 0.4 and c.cycles == 1
+    os.kill(c.trainer.pid, signal.SIGKILL)
+    time.sleep(0.2)
+    assert not c.health()["trainer_alive"]
+    u = c.update(t + 4000, **GOOD)  # the fast path keeps working without a trainer
+    assert np.all(np.isfinite(u))
+    c.close()
