@@ -1,0 +1,97 @@
+"""pymavlink's generated MAVLink 2 parser and encoder, without mavutil.
+
+:class:`Codec` turns received bytes into the messages of the one configured
+autopilot and messages into bytes. It never blocks and never raises on bad
+input: garbage, CRC errors, rejected signatures and frames from any other
+system/component are counted in :class:`~dnacd.link.stats.LinkStats` and dropped.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from .signing import badly_signed, setup_signing
+from .stats import LinkStats
+
+log = logging.getLogger("dnacd.link")
+
+BAD_DATA = "BAD_DATA"
+
+
+class _Sink:
+    """The encoder's 'file': collects the bytes of the last packed message."""
+
+    __slots__ = ("buf",)
+
+    def __init__(self) -> None:
+        self.buf = b""
+
+    def write(self, data: bytes) -> None:
+        self.buf = data
+
+
+class Codec:
+    """MAVLink 2 codec of one link.
+
+    source_system/source_component: dnacd's ids on outgoing frames;
+    target_system/target_component: the autopilot, the only sender accepted;
+    signing_key (32 bytes) / signing_link_id / signing_required: see signing.py.
+    """
+
+    def __init__(self, *, source_system: int, source_component: int, target_system: int,
+                 target_component: int, stats: LinkStats | None = None,
+                 signing_key: bytes | None = None, signing_link_id: int = 0,
+                 signing_required: bool = False) -> None:
+        self._sink = _Sink()
+        self.mav = mavlink2.MAVLink(self._sink, srcSystem=source_system, srcComponent=source_component)
+        self.mav.robust_parsing = True  # bad bytes become BAD_DATA messages, never exceptions
+        self.target_system = target_system
+        self.target_component = target_component
+        self.stats = stats or LinkStats()
+        self.signing = signing_key is not None
+        if signing_key is not None:
+            setup_signing(self.mav, signing_key, signing_link_id, signing_required)
+
+    def decode(self, data: bytes) -> list:
+        """Parse received bytes; return the autopilot's accepted messages (in order)."""
+        st = self.stats
+        st.bytes_in += len(data)
+        try:
+            msgs = self.mav.parse_buffer(data)
+        except Exception as e:  # pymavlink bug on hostile input must not stop the loop
+            st.bad_frames += 1
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            log.debug("parser error: %s", e)
+            return []
+        if not msgs:
+            return []
+        out = []
+        for m in msgs:
+            if m.get_type() == BAD_DATA:
+                reason = m.reason
+                if "CRC" in reason:
+                    st.crc_errors += 1
+                elif "signature" in reason:
+                    st.signing_rejected += 1
+                else:
+                    st.bad_frames += 1
+                continue
+            if m.get_srcSystem() != self.target_system or m.get_srcComponent() != self.target_component:
+                st.foreign_frames += 1
+                continue
+            if self.signing and badly_signed(m):
+                st.signing_rejected += 1
+                continue
+            st.seq(m.get_seq())
+            out.append(m)
+        return out
+
+    def encode(self, msg) -> bytes:
+        """Pack a message (signed if signing is on) and return its bytes."""
+        self.mav.send(msg)
+        st = self.stats
+        st.frames_out += 1
+        return self._sink.buf

@@ -1,0 +1,283 @@
+"""The watchdog: a pure state machine that decides the augmentation's authority.
+
+No I/O, no asyncio, no clock of its own: the daemon feeds it observations and
+the time, and sends whatever it decides. Two clocks, each where it belongs:
+
+- FCU time t_us [us] (the autopilot's clock) for rules about the vehicle's
+  data: target/torque staleness relative to the newest ATTITUDE, saturation
+  and tracking-error durations, the hold time and the ramp. So lockstep runs
+  are deterministic and a slow companion cannot stretch them.
+- a monotonic clock now_s [s] for staleness when no data arrives at all
+  (ATTITUDE stale, heartbeat lost): then the FCU clock stops too.
+
+States: ``cut`` (authority 0), ``ramping`` (0 -> 1 over ramp_s), ``engaged``
+(authority 1). Any active cause in ramping/engaged cuts at once. From cut,
+re-engagement starts only after every cause has been clear for hold_s of FCU
+time; then the authority ramps linearly (bumpless). The daemon, on a cut,
+sends ``zero_offsets`` zero offsets and then nothing until re-engaged.
+
+Causes (reason codes, in reporting priority order) are in :data:`REASONS`;
+see docs/watchdog.md for each one's rule and how it clears.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+REASONS = (
+    "operator",          # an operator asked (CLI / control socket); clears on resume
+    "link_lost",         # the transport is down (serial unplugged); clears when reopened
+    "fcu_reboot",        # FCU time went backwards; clears at the next valid ATTITUDE
+    "disarmed",          # the autopilot's HEARTBEAT says disarmed
+    "bad_input",         # non-finite / out-of-range ATTITUDE; clears at the next valid one
+    "controller_fault",  # controller.fault after an update; clears at the next valid ATTITUDE
+    "trainer_dead",      # controller.health()["trainer_alive"] is False
+    "trainer_hang",      # controller.health()["trainer_busy_s"] > hang_timeout_s
+    "overrun",           # >= overrun_limit of the last overrun_window steps over step_budget_us
+    "saturation",        # offset at the authority limit longer than saturation_s
+    "tracking_error",    # |x - x_d| above tracking_error_deg longer than tracking_error_s
+    "heartbeat_lost",    # no autopilot HEARTBEAT for heartbeat_timeout_s (monotonic)
+    "attitude_stale",    # no ATTITUDE for attitude_timeout_ms (monotonic)
+    "target_stale",      # newest ATTITUDE_TARGET older than target_timeout_ms (FCU)
+    "torque_stale",      # newest ACTUATOR_CONTROL_TARGET older than torque_timeout_ms (FCU)
+)
+
+CUT, RAMPING, ENGAGED = "cut", "ramping", "engaged"
+_DEG = 0.017453292519943295
+
+
+@dataclass(frozen=True)
+class WatchdogParams:
+    """Thresholds; names carry units (see dnacd/config.py [watchdog])."""
+
+    attitude_timeout_ms: float = 50.0
+    target_timeout_ms: float = 50.0
+    torque_timeout_ms: float = 50.0
+    heartbeat_timeout_s: float = 3.0
+    saturation_s: float = 2.0
+    tracking_error_deg: float = 25.0
+    tracking_error_s: float = 1.0
+    step_budget_us: float = 2000.0
+    overrun_window: int = 50
+    overrun_limit: int = 10
+    hold_s: float = 1.0
+    ramp_s: float = 2.0
+    hang_timeout_s: float = 10.0
+
+    @classmethod
+    def from_config(cls, watchdog: dict, trainer: dict | None = None) -> "WatchdogParams":
+        names = cls.__dataclass_fields__
+        kw = {k: v for k, v in watchdog.items() if k in names}
+        if trainer and "hang_timeout_s" in trainer:
+            kw["hang_timeout_s"] = trainer["hang_timeout_s"]
+        return cls(**kw)
+
+
+class Watchdog:
+    """The state machine. Feed it, then call :meth:`evaluate`.
+
+    Public read-only attributes: state, authority (0..1), active (set of
+    reasons active now), last_cut_reason, cuts {reason: count of cuts it
+    caused}, triggers {reason: count of times it became active}.
+    """
+
+    def __init__(self, params: WatchdogParams | None = None) -> None:
+        self.p = params or WatchdogParams()
+        p = self.p
+        self._att_timeout_s = p.attitude_timeout_ms * 1e-3
+        self._target_timeout_us = p.target_timeout_ms * 1e3
+        self._torque_timeout_us = p.torque_timeout_ms * 1e3
+        self._sat_us = p.saturation_s * 1e6
+        self._track_rad = p.tracking_error_deg * _DEG
+        self._track_us = p.tracking_error_s * 1e6
+        self._hold_us = p.hold_s * 1e6
+        self._ramp_us = p.ramp_s * 1e6
+        self.state = CUT
+        self.authority = 0.0
+        self.last_cut_reason: str | None = "startup"
+        self.cuts: dict[str, int] = {}
+        self.triggers: dict[str, int] = {}
+        # Causes set by observations (latched until their clearing rule).
+        self._flag = {r: False for r in REASONS}
+        self.active: set[str] = set()
+        self._att_mono: float | None = None
+        self._hb_mono: float | None = None
+        self._armed = False
+        self._t_us: int | None = None
+        self._t_target_us: int | None = None
+        self._t_torque_us: int | None = None
+        self._sat_since: int | None = None
+        self._track_since: int | None = None
+        self._overruns = [False] * p.overrun_window
+        self._overrun_i = 0
+        self._overrun_n = 0
+        self._clear_since: int | None = None
+        self._ramp_start: int | None = None
+
+    # -- observations ----------------------------------------------------------
+    def attitude(self, now_s: float, t_us: int) -> None:
+        """A valid ATTITUDE at FCU time t_us [us], received at now_s [monotonic s].
+        Clears the one-shot causes (reboot, bad input, controller fault)."""
+        self._att_mono = now_s
+        self._t_us = t_us
+        f = self._flag
+        f["fcu_reboot"] = f["bad_input"] = f["controller_fault"] = False
+
+    def target(self, t_us: int) -> None:
+        """A valid ATTITUDE_TARGET at FCU time t_us [us]."""
+        self._t_target_us = t_us
+
+    def torque(self, t_us: int) -> None:
+        """A valid ACTUATOR_CONTROL_TARGET at FCU time t_us [us]."""
+        self._t_torque_us = t_us
+
+    def heartbeat(self, now_s: float, armed: bool) -> None:
+        """An autopilot HEARTBEAT at now_s [monotonic s]."""
+        self._hb_mono = now_s
+        self._armed = bool(armed)
+
+    def reboot(self, t_target_us: int | None = None, t_torque_us: int | None = None) -> None:
+        """The FCU clock went backwards: FCU-time rules restart from the new
+        clock; t_target_us / t_torque_us: the newest samples on the new clock
+        (None if none yet)."""
+        self._flag["fcu_reboot"] = True
+        self._t_target_us = t_target_us
+        self._t_torque_us = t_torque_us
+        self._sat_since = self._track_since = None
+        self._clear_since = None
+        self._ramp_start = None
+
+    def bad_input(self) -> None:
+        """An ATTITUDE sample was non-finite or out of range (and dropped)."""
+        self._flag["bad_input"] = True
+
+    def tracking(self, t_us: int, err_rad: float) -> None:
+        """Tracking error max|x - x_d| [rad] at FCU time t_us (every valid step)."""
+        if err_rad > self._track_rad:
+            if self._track_since is None:
+                self._track_since = t_us
+            self._flag["tracking_error"] = t_us - self._track_since > self._track_us
+        else:
+            self._track_since = None
+            self._flag["tracking_error"] = False
+
+    def output(self, t_us: int, u0: float, u1: float, limit: float, fault: bool) -> None:
+        """The controller's output [normalized torque] (before authority scaling)
+        at t_us, its authority limit and its fault flag (only while it runs)."""
+        if fault:
+            self._flag["controller_fault"] = True
+        lim = limit * 0.999
+        if abs(u0) >= lim or abs(u1) >= lim:
+            if self._sat_since is None:
+                self._sat_since = t_us
+            self._flag["saturation"] = t_us - self._sat_since > self._sat_us
+        else:
+            self._sat_since = None
+            self._flag["saturation"] = False
+
+    def not_running(self) -> None:
+        """The controller did not run this step (cut): no saturation can build up."""
+        self._sat_since = None
+        self._flag["saturation"] = False
+
+    def latency(self, step_us: float) -> None:
+        """A control step's latency [us] (datagram in -> offset out)."""
+        over = step_us > self.p.step_budget_us
+        i = self._overrun_i
+        self._overrun_n += over - self._overruns[i]
+        self._overruns[i] = over
+        self._overrun_i = (i + 1) % len(self._overruns)
+        self._flag["overrun"] = self._overrun_n >= self.p.overrun_limit
+
+    def trainer(self, health: dict) -> None:
+        """controller.health(): trainer_alive (bool), trainer_busy_s [s]."""
+        self._flag["trainer_dead"] = not health.get("trainer_alive", True)
+        self._flag["trainer_hang"] = float(health.get("trainer_busy_s", 0.0) or 0.0) > self.p.hang_timeout_s
+
+    def link(self, up: bool) -> None:
+        """The transport is up (False: serial device lost)."""
+        self._flag["link_lost"] = not up
+
+    def operator_cut(self) -> None:
+        self._flag["operator"] = True
+
+    def operator_resume(self) -> None:
+        self._flag["operator"] = False
+
+    # -- decision --------------------------------------------------------------
+    def evaluate(self, now_s: float) -> list[str] | None:
+        """Update the active causes, state and authority.
+
+        now_s: monotonic time [s]. Returns None, or the list of causes that
+        just became active (first the one that cut, if this call cut).
+        After the call, ``self.state`` / ``self.authority`` hold the decision.
+        """
+        p = self.p
+        f = self._flag
+        f["attitude_stale"] = self._att_mono is None or now_s - self._att_mono > self._att_timeout_s
+        f["heartbeat_lost"] = self._hb_mono is None or now_s - self._hb_mono > p.heartbeat_timeout_s
+        f["disarmed"] = not self._armed and not f["heartbeat_lost"]
+        t = self._t_us
+        if t is None:
+            f["target_stale"] = f["torque_stale"] = True
+        else:
+            f["target_stale"] = self._t_target_us is None or t - self._t_target_us > self._target_timeout_us
+            f["torque_stale"] = self._t_torque_us is None or t - self._t_torque_us > self._torque_timeout_us
+        edges = None
+        active = self.active
+        for r in REASONS:
+            if f[r]:
+                if r not in active:
+                    active.add(r)
+                    self.triggers[r] = self.triggers.get(r, 0) + 1
+                    if edges is None:
+                        edges = []
+                    edges.append(r)
+            elif r in active:
+                active.discard(r)
+        if active:
+            self._clear_since = None
+            if self.state != CUT:
+                reason = next(r for r in REASONS if r in active)
+                self.state = CUT
+                self.authority = 0.0
+                self._ramp_start = None
+                self.last_cut_reason = reason
+                self.cuts[reason] = self.cuts.get(reason, 0) + 1
+                # The cause that cut goes first (it is always a new edge here:
+                # an active cause cuts at the evaluation where it appears).
+                if edges is None:
+                    edges = [reason]
+                elif reason in edges:
+                    edges.remove(reason)
+                    edges.insert(0, reason)
+            return edges
+        if t is None:
+            return edges
+        if self.state == CUT:
+            if self._clear_since is None or t < self._clear_since:
+                self._clear_since = t
+            if t - self._clear_since >= self._hold_us:
+                self.state = RAMPING
+                self._ramp_start = t
+        if self.state == RAMPING:
+            if t < self._ramp_start:
+                self._ramp_start = t
+            a = 1.0 if self._ramp_us <= 0 else (t - self._ramp_start) / self._ramp_us
+            if a >= 1.0:
+                self.state = ENGAGED
+                self.authority = 1.0
+            else:
+                self.authority = a
+        return edges
+
+    def status(self) -> dict:
+        """The status document's "watchdog" part."""
+        return {
+            "state": self.state,
+            "authority": round(self.authority, 4),
+            "last_cut_reason": self.last_cut_reason,
+            "active": [r for r in REASONS if r in self.active],
+            "cuts": dict(self.cuts),
+            "triggers": dict(self.triggers),
+        }
