@@ -268,6 +268,7 @@ def cmd_start(args: argparse.Namespace) -> int:
     notify.bind(notify_path)
     env = dict(os.environ)
     env["NOTIFY_SOCKET"] = notify_path
+    env["DNACD_NOTIFY_READY_ONLY"] = "1"  # the socket goes away once we saw READY=1
     for var in ("WATCHDOG_USEC", "WATCHDOG_PID", "JOURNAL_STREAM", "LISTEN_FDS", "LISTEN_PID"):
         env.pop(var, None)
     argv = _run_argv(args)

@@ -272,7 +272,7 @@ def run_probe(endpoint: str, *, duration_s: float = 3.0, connect_timeout_s: floa
             ver = Info(system).get_version()
             vehicle["version"] = (f"{ver.flight_sw_major}.{ver.flight_sw_minor}."
                                   f"{ver.flight_sw_patch}")
-            if ver.flight_sw_git_hash:
+            if ver.flight_sw_git_hash.strip("0"):
                 vehicle["version"] += f" ({ver.flight_sw_git_hash[:8]})"
         except InfoError as exc:
             log.debug("no version: %s", exc)

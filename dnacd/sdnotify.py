@@ -21,6 +21,9 @@ from typing import Callable, Mapping
 
 log = logging.getLogger("dnacd.sdnotify")
 
+# Set to "1" by `dnacd start` for its child: only READY=1 is wanted on NOTIFY_SOCKET.
+READY_ONLY_ENV = "DNACD_NOTIFY_READY_ONLY"
+
 
 def _address(raw: str) -> str:
     """Socket address for ``NOTIFY_SOCKET``: ``@name`` is Linux's abstract namespace."""
@@ -36,8 +39,11 @@ class Notifier:
     """
 
     def __init__(self, address: str | None, watchdog_usec: int | None = None, *,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, ready_only: bool = False) -> None:
         self.address = address or None
+        # `dnacd start` listens only until READY=1 and then removes its socket:
+        # with ready_only the notifier goes quiet after READY instead of warning.
+        self.ready_only = ready_only
         self.watchdog_usec = watchdog_usec if watchdog_usec and watchdog_usec > 0 else None
         self._clock = clock
         self._last_ping: float | None = None
@@ -69,7 +75,7 @@ class Notifier:
                     usec = None
             except ValueError:
                 log.warning("ignoring WATCHDOG_PID=%r: not a process id", pid)
-        return cls(address, usec)
+        return cls(address, usec, ready_only=env.get(READY_ONLY_ENV) == "1")
 
     @property
     def enabled(self) -> bool:
@@ -105,7 +111,11 @@ class Notifier:
     def ready(self, status: str | None = None) -> bool:
         """READY=1 (link up, config valid), with an optional STATUS= line."""
         text = "READY=1" if status is None else f"READY=1\nSTATUS={status}"
-        return self.notify(text)
+        sent = self.notify(text)
+        if self.ready_only:
+            self.close()
+            self.address = None
+        return sent
 
     def watchdog(self) -> bool:
         """WATCHDOG=1, rate-limited to WATCHDOG_USEC/2; cheap when nothing is due."""

@@ -134,3 +134,13 @@ def test_socket_path_order(tmp_path):
     (tmp_path / f"dnacd-{os.getuid() + 1}").mkdir(mode=0o700)
     with pytest.raises(paths.SocketPathError, match="not a directory owned"):
         paths.socket_path("", environ={}, system_dir=nodir, tmp_root=str(tmp_path), uid=os.getuid() + 1)
+
+
+def test_ready_only_notifier_goes_quiet_after_ready(tmp_path):
+    sock, addr = _bound(tmp_path)
+    n = Notifier.from_env({"NOTIFY_SOCKET": addr, "WATCHDOG_USEC": "1000",
+                           "DNACD_NOTIFY_READY_ONLY": "1"})
+    assert n.ready()
+    assert sock.recv(64) == b"READY=1"
+    assert not n.watchdog() and not n.stopping() and not n.enabled
+    sock.close()
