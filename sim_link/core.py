@@ -109,6 +109,7 @@ class Sim:
         self._att_noise = (0.0, 0.0, 0.0)
         self._gyro_noise = (0.0, 0.0, 0.0)
         self._pending_inner = False
+        self._cmd_dirty = True
         self._update_state(self.dt)
         self._update_disturbances(0.0, sensor_tick=True)
         self._on_tick()
@@ -261,7 +262,10 @@ class Sim:
                 ms = [a * b for a, b in zip(ms, sc)]
         self._f_ext = (fx[0], fx[1], fx[2])
         self._tau_ext = (tx[0], tx[1], tx[2])
-        self._motor_scale = tuple(ms)
+        ms = tuple(ms)
+        if ms != self._motor_scale:
+            self._motor_scale = ms
+            self._cmd_dirty = True
 
     def _on_tick(self) -> None:
         """Step 1 of a tick (module docstring): sensors, outer loops, target."""
@@ -287,12 +291,18 @@ class Sim:
             tt = ap.torque_total
             self._motor_cmd = ph.mix(ap.thrust_n, (tt[0] * sc[0], tt[1] * sc[1], tt[2] * sc[2]))
             self._pending_inner = False
-        ph.set_inputs(self._motor_cmd, self._f_ext, self._tau_ext, self._motor_scale)
+            self._cmd_dirty = True
+        if self._cmd_dirty:
+            ph.set_motor_cmd(self._motor_cmd, self._motor_scale)
+            self._cmd_dirty = False
+        ph.f_ext = self._f_ext
+        ph.tau_ext = self._tau_ext
         ph.step(self.dt)
         self.step_i += 1
         self._update_state(self.dt)
         tick = self.step_i % self.steps_per_tick == 0
-        self._update_disturbances(self.t_s, sensor_tick=tick)
+        if self.dists:
+            self._update_disturbances(self.t_s, sensor_tick=tick)
         if tick:
             self._on_tick()
 

@@ -170,27 +170,30 @@ class Fan(Disturbance):
     def mean_speed(self, pos) -> float:
         """Mean jet speed [m/s] at a NED position [m]."""
         p = self.prm
-        rel = (pos[0] - self.o[0], pos[1] - self.o[1], pos[2] - self.o[2])
-        x = rel[0] * self.d[0] + rel[1] * self.d[1] + rel[2] * self.d[2]
+        d0, d1, d2 = self.d
+        r0, r1, r2 = pos[0] - self.o[0], pos[1] - self.o[1], pos[2] - self.o[2]
+        x = r0 * d0 + r1 * d1 + r2 * d2
         if x <= 0.0:
             return 0.0
-        r2 = sum((rel[i] - x * self.d[i]) ** 2 for i in range(3))
-        uc = p["outlet_speed_mps"] * (1.0 if x < p["core_length_m"] else p["core_length_m"] / x)
+        a0, a1, a2 = r0 - x * d0, r1 - x * d1, r2 - x * d2
+        core = p["core_length_m"]
+        uc = p["outlet_speed_mps"] * (1.0 if x < core else core / x)
         b = p["outlet_radius_m"] + p["spread"] * x
-        return uc * math.exp(-r2 / (b * b))
+        return uc * math.exp(-(a0 * a0 + a1 * a1 + a2 * a2) / (b * b))
 
     def update(self, t_s, st):
         u = self.mean_speed(st.pos)
         ti = self.prm["turbulence_intensity"] * u
         tb = self.turb.step(st.dt)
-        w = [u * self.d[i] + ti * tb[i] for i in range(3)]
-        f = []
-        for i in range(3):
-            vr = w[i] - st.vel[i]
-            f.append(self.k[i] * (abs(vr) * vr - abs(st.vel[i]) * st.vel[i]))
-        fb = _rt_mul(st.R, f)
-        return {"force_ned": tuple(f), "torque_body": _cross(self.cp, fb),
-                "info": {"wind_mps": math.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)}}
+        d0, d1, d2 = self.d
+        w0, w1, w2 = u * d0 + ti * tb[0], u * d1 + ti * tb[1], u * d2 + ti * tb[2]
+        v0, v1, v2 = st.vel
+        k0, k1, k2 = self.k
+        a, b, c = w0 - v0, w1 - v1, w2 - v2
+        # Drag on the relative air velocity minus the still-air drag the physics already applies.
+        f = (k0 * (abs(a) * a - abs(v0) * v0), k1 * (abs(b) * b - abs(v1) * v1), k2 * (abs(c) * c - abs(v2) * v2))
+        return {"force_ned": f, "torque_body": _cross(self.cp, _rt_mul(st.R, f)),
+                "info": {"wind_mps": math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)}}
 
 
 class Bottle(Disturbance):
@@ -261,45 +264,58 @@ class Bottle(Disturbance):
         return [*b, *V, *s, *V]
 
     def deriv(self, y, R, s):
-        P, V = self._attach(y, R)
+        # Attach point position/velocity in NED (inlined: this runs 4x per physics step).
+        rax, ray, raz = self.ra
+        p, q, r = y[10], y[11], y[12]
+        wx, wy, wz = q * raz - r * ray, r * rax - p * raz, p * ray - q * rax
+        Px = y[0] + R[0] * rax + R[1] * ray + R[2] * raz
+        Py = y[1] + R[3] * rax + R[4] * ray + R[5] * raz
+        Pz = y[2] + R[6] * rax + R[7] * ray + R[8] * raz
+        Vx = y[3] + R[0] * wx + R[1] * wy + R[2] * wz
+        Vy = y[4] + R[3] * wx + R[4] * wy + R[5] * wz
+        Vz = y[5] + R[6] * wx + R[7] * wy + R[8] * wz
         bx, by, bz, bvx, bvy, bvz, sx, sy, sz, svx, svy, svz = s
-        dx, dy, dz = bx - P[0], by - P[1], bz - P[2]
+        dx, dy, dz = bx - Px, by - Py, bz - Pz
         L = math.sqrt(dx * dx + dy * dy + dz * dz)
-        tension = 0.0
-        ux = uy = uz = 0.0
+        Fx = Fy = Fz = 0.0
         if L > self.L0:
             ux, uy, uz = dx / L, dy / L, dz / L
-            rv = (bvx - V[0]) * ux + (bvy - V[1]) * uy + (bvz - V[2]) * uz
+            rv = (bvx - Vx) * ux + (bvy - Vy) * uy + (bvz - Vz) * uz
             tension = self.k * (L - self.L0) + self.c * rv
-            if tension < 0.0:
-                tension = 0.0  # a string cannot push
+            if tension > 0.0:  # a string cannot push
+                Fx, Fy, Fz = tension * ux, tension * uy, tension * uz
         # Slosh spring-damper between the liquid's moving part and the bottle.
-        fsx = -self.ks * (sx - bx) - self.cs * (svx - bvx)
-        fsy = -self.ks * (sy - by) - self.cs * (svy - bvy)
-        fsz = -self.ks * (sz - bz) - self.cs * (svz - bvz)
-        mb, g, ca = self.mb, self.g, self.cair
-        abx = (-tension * ux - fsx - ca * bvx) / mb
-        aby = (-tension * uy - fsy - ca * bvy) / mb
-        abz = (-tension * uz - fsz - ca * bvz) / mb + g
+        ks, cs = self.ks, self.cs
+        fsx = -ks * (sx - bx) - cs * (svx - bvx)
+        fsy = -ks * (sy - by) - cs * (svy - bvy)
+        fsz = -ks * (sz - bz) - cs * (svz - bvz)
+        imb, g, ca = 1.0 / self.mb, self.g, self.cair
+        abx = (-Fx - fsx - ca * bvx) * imb
+        aby = (-Fy - fsy - ca * bvy) * imb
+        abz = (-Fz - fsz - ca * bvz) * imb + g
         if self.ms > 0:
-            asx, asy, asz = fsx / self.ms, fsy / self.ms, fsz / self.ms + g
+            ims = 1.0 / self.ms
+            asx, asy, asz = fsx * ims, fsy * ims, fsz * ims + g
         else:
             asx = asy = asz = 0.0
-        F = (tension * ux, tension * uy, tension * uz)
-        tq = _cross(self.ra, _rt_mul(R, F))
-        return [bvx, bvy, bvz, abx, aby, abz, svx, svy, svz, asx, asy, asz], F, tq
+        # Torque about the CoM: r_attach x F, in body axes.
+        fbx = R[0] * Fx + R[3] * Fy + R[6] * Fz
+        fby = R[1] * Fx + R[4] * Fy + R[7] * Fz
+        fbz = R[2] * Fx + R[5] * Fy + R[8] * Fz
+        tq = (ray * fbz - raz * fby, raz * fbx - rax * fbz, rax * fby - ray * fbx)
+        return [bvx, bvy, bvz, abx, aby, abz, svx, svy, svz, asx, asy, asz], (Fx, Fy, Fz), tq
 
     def update(self, t_s, st):
         ph = self.phys
-        F, T = (ph.coupled_force[self.index], ph.coupled_torque[self.index]) if ph else (_ZERO3, _ZERO3)
-        info = {}
-        if ph is not None:
-            a, _ = ph._slice(self.index)
-            y = ph.y
-            P, _ = self._attach(y, st.R)
-            dx, dy, dz = y[a] - P[0], y[a + 1] - P[1], y[a + 2] - P[2]
-            info["swing_rad"] = math.atan2(math.hypot(dx, dy), dz)
-        return {"force_ned": F, "torque_body": T, "info": info}
+        if ph is None:
+            return {"force_ned": _ZERO3, "torque_body": _ZERO3, "info": {}}
+        F, T = ph.coupled_wrench(self.index)
+        a, _ = ph._slice(self.index)
+        y = ph.y
+        P, _ = self._attach(y, st.R)
+        dx, dy, dz = y[a] - P[0], y[a + 1] - P[1], y[a + 2] - P[2]
+        # Swing: angle of the string from the vertical [rad].
+        return {"force_ned": F, "torque_body": T, "info": {"swing_rad": math.atan2(math.hypot(dx, dy), dz)}}
 
 
 class Walls(Disturbance):

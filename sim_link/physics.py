@@ -221,18 +221,17 @@ class QuadPhysics:
         self.spin = vp.motor_spin
         rho = vp.air_density_kgm3
         self.drag_k = tuple(0.5 * rho * c for c in vp.drag_cd_area_m2)
+        # The deriv() torque sums are written out for the X layout of motor_xy_m / motor_spin.
+        self._d = vp.arm_m / math.sqrt(2.0)
+        self._itm = 1.0 / self.tau_m
         self.coupled: list[Coupled] = []
         self._coupled_active: list[bool] = []
-        self.coupled_force: list[tuple] = []  # per coupled disturbance, at the last evaluated state [N, NED]
-        self.coupled_torque: list[tuple] = []  # [N m, body]
         self.y: list[float] = [0.0] * N_BASE
         self.y[6] = 1.0
         # Inputs held over a step.
         self.t_cmd = [0.0, 0.0, 0.0, 0.0]  # commanded thrust per motor after saturation [N]
         self.f_ext = (0.0, 0.0, 0.0)  # NED [N]
         self.tau_ext = (0.0, 0.0, 0.0)  # body [N m]
-        self.last_coupled_force = (0.0, 0.0, 0.0)
-        self.last_coupled_torque = (0.0, 0.0, 0.0)
         self.last_acc_ned = (0.0, 0.0, 0.0)  # acceleration at the last step's end [m/s^2]
 
     # ---- setup
@@ -253,8 +252,6 @@ class QuadPhysics:
         """Attach a coupled disturbance; returns its index. Starts inactive."""
         self.coupled.append(c)
         self._coupled_active.append(False)
-        self.coupled_force.append((0.0, 0.0, 0.0))
-        self.coupled_torque.append((0.0, 0.0, 0.0))
         self.y.extend([0.0] * c.n_state)
         return len(self.coupled) - 1
 
@@ -280,14 +277,18 @@ class QuadPhysics:
         f_ext_ned [N], tau_ext_body [N m]: external force/torque (disturbances).
         motor_scale: thrust efficiency per motor (1 = healthy; 0.7 = 30 % loss).
         """
+        self.set_motor_cmd(motor_cmd, motor_scale)
+        self.f_ext = tuple(f_ext_ned)
+        self.tau_ext = tuple(tau_ext_body)
+
+    def set_motor_cmd(self, motor_cmd: Sequence[float], motor_scale=(1.0, 1.0, 1.0, 1.0)) -> None:
+        """Motor commands only (see set_inputs); NaN commands count as 0 (an ESC's failsafe)."""
         tmax = self.vp.thrust_max_n
         out = []
         for c, s in zip(motor_cmd, motor_scale):
             c = 0.0 if not (c > 0.0) else (1.0 if c > 1.0 else c)  # NaN -> 0
             out.append(c * tmax * s)
         self.t_cmd = out
-        self.f_ext = tuple(f_ext_ned)
-        self.tau_ext = tuple(tau_ext_body)
 
     # ---- mixer
 
@@ -307,48 +308,40 @@ class QuadPhysics:
     # ---- dynamics
 
     def deriv(self, y: Sequence[float]) -> list[float]:
-        """dy/dt for the held inputs (also fills last_coupled_force/torque)."""
-        vn, ve, vd = y[3], y[4], y[5]
-        qw, qx, qy, qz = y[6], y[7], y[8], y[9]
-        p, q, r = y[10], y[11], y[12]
-        t0, t1, t2, t3 = y[13], y[14], y[15], y[16]
-        R = quat_to_rot(qw, qx, qy, qz)
+        """dy/dt for the held inputs (also fills coupled_force/coupled_torque)."""
+        vn, ve, vd, qw, qx, qy, qz, p, q, r, t0, t1, t2, t3 = y[3:17]
+        # Third column of R (body z axis in NED): all the thrust needs.
+        r2 = 2.0 * (qx * qz + qw * qy)
+        r5 = 2.0 * (qy * qz - qw * qx)
+        r8 = 1.0 - 2.0 * (qx * qx + qy * qy)
         T = t0 + t1 + t2 + t3
         kn, ke, kd = self.drag_k
-        fn = -R[2] * T - kn * abs(vn) * vn + self.f_ext[0]
-        fe = -R[5] * T - ke * abs(ve) * ve + self.f_ext[1]
-        fd = -R[8] * T - kd * abs(vd) * vd + self.f_ext[2]
-        (x0, y0), (x1, y1), (x2, y2), (x3, y3) = self.xy
-        tx = -(y0 * t0 + y1 * t1 + y2 * t2 + y3 * t3) + self.tau_ext[0]
-        ty = (x0 * t0 + x1 * t1 + x2 * t2 + x3 * t3) + self.tau_ext[1]
-        s = self.spin
-        tz = self.kq * (s[0] * t0 + s[1] * t1 + s[2] * t2 + s[3] * t3) + self.tau_ext[2]
+        fxn, fxe, fxd = self.f_ext
+        fn = -r2 * T - kn * abs(vn) * vn + fxn
+        fe = -r5 * T - ke * abs(ve) * ve + fxe
+        fd = -r8 * T - kd * abs(vd) * vd + fxd
+        d = self._d
+        tx = d * (t1 + t2 - t0 - t3) + self.tau_ext[0]
+        ty = d * (t0 + t2 - t1 - t3) + self.tau_ext[1]
+        tz = self.kq * (t0 + t1 - t2 - t3) + self.tau_ext[2]
         extra: list[float] = []
-        cf = [0.0, 0.0, 0.0]
-        ct = [0.0, 0.0, 0.0]
         if self.coupled:
+            R = quat_to_rot(qw, qx, qy, qz)
             a = N_BASE
             for j, (c, act) in enumerate(zip(self.coupled, self._coupled_active)):
                 b = a + c.n_state
                 if act:
                     sd, F, Tq = c.deriv(y, R, y[a:b])
-                    self.coupled_force[j] = F
-                    self.coupled_torque[j] = Tq
                     extra.extend(sd)
-                    cf[0] += F[0]; cf[1] += F[1]; cf[2] += F[2]
-                    ct[0] += Tq[0]; ct[1] += Tq[1]; ct[2] += Tq[2]
+                    fn += F[0]; fe += F[1]; fd += F[2]
+                    tx += Tq[0]; ty += Tq[1]; tz += Tq[2]
                 else:
-                    self.coupled_force[j] = self.coupled_torque[j] = (0.0, 0.0, 0.0)
                     extra.extend([0.0] * c.n_state)
                 a = b
-            fn += cf[0]; fe += cf[1]; fd += cf[2]
-            tx += ct[0]; ty += ct[1]; tz += ct[2]
-        self.last_coupled_force = (cf[0], cf[1], cf[2])
-        self.last_coupled_torque = (ct[0], ct[1], ct[2])
         m = self.m
         Ix, Iy, Iz = self.Ix, self.Iy, self.Iz
-        tc = self.t_cmd
-        itm = 1.0 / self.tau_m
+        c0, c1, c2, c3 = self.t_cmd
+        itm = self._itm
         return [
             vn, ve, vd,
             fn / m, fe / m, fd / m + self.g,
@@ -359,9 +352,19 @@ class QuadPhysics:
             (tx - (Iz - Iy) * q * r) / Ix,
             (ty - (Ix - Iz) * r * p) / Iy,
             (tz - (Iy - Ix) * p * q) / Iz,
-            (tc[0] - t0) * itm, (tc[1] - t1) * itm, (tc[2] - t2) * itm, (tc[3] - t3) * itm,
+            (c0 - t0) * itm, (c1 - t1) * itm, (c2 - t2) * itm, (c3 - t3) * itm,
             *extra,
         ]
+
+    def coupled_wrench(self, i: int) -> tuple[tuple, tuple]:
+        """Force (NED) [N] and torque (body) [N m] coupled disturbance i exerts
+        at the current state (zero while inactive)."""
+        if not self._coupled_active[i]:
+            return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        a, b = self._slice(i)
+        y = self.y
+        _, F, Tq = self.coupled[i].deriv(y, quat_to_rot(y[6], y[7], y[8], y[9]), y[a:b])
+        return F, Tq
 
     def step(self, dt: float) -> None:
         """One classical RK4 step of dt [s]; renormalises the quaternion."""
@@ -380,9 +383,6 @@ class QuadPhysics:
         self.last_acc_ned = tuple(
             (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) / 6.0 for i in (3, 4, 5)
         )
-        # Report the coupled force/torque at the step's end state.
-        if self.coupled:
-            self.deriv(y)
 
     # ---- views
 
