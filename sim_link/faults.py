@@ -457,6 +457,14 @@ class FaultSet:
         """Sim times [s] at which the FCU clock restarts, sorted."""
         return sorted(f.boot_epoch_s for f in self.faults if isinstance(f, Reboot))
 
+    def active_mask(self, t_s: float) -> int:
+        """Bit i set while fault i (in list order) is active at ``t_s``."""
+        m = 0
+        for i, f in enumerate(self.faults):
+            if f.active(t_s):
+                m |= 1 << i
+        return m
+
     def active_names(self, t_s: float) -> str:
         """Types of the faults active at ``t_s`` joined with '+' ('' if none)."""
         return "+".join(f.TYPE for f in self.faults if f.active(t_s))

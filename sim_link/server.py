@@ -128,6 +128,7 @@ class VehicleLink:
         self._next_due: dict[str, int] = {}
         self._reset_intervals()
         self._was_disarmed = False
+        self._armed_initially = bool(sim.armed)
         # lockstep
         self._peer_heard = False
         self._awaited_usec: int | None = None
@@ -145,7 +146,8 @@ class VehicleLink:
         self.last_offset_usec = -1
         self._err2_sum = 0.0
         self.params = {
-            "SL_OFS_AUTH": float(getattr(getattr(sim, "autopilot_params", None), "offset_authority", 0.3)),
+            "SL_OFS_AUTH": float(sim.ap.p.offset_authority),
+            "SL_OFS_TMO_MS": float(sim.ap.p.offset_timeout_s) * 1000.0,
             "SL_LOCKSTEP": 1.0 if opts.lockstep else 0.0,
             "SL_RATE_HZ": rate,
         }
@@ -233,7 +235,7 @@ class VehicleLink:
         raise KeyError(name)
 
     def _armed(self) -> bool:
-        return not self.faults.disarmed(self.t_s)
+        return bool(self.sim.armed)
 
     def _heartbeat(self):
         armed = self._armed()
@@ -447,7 +449,7 @@ class VehicleLink:
         dis = self.faults.disarmed(self.t_s)
         if dis != self._was_disarmed:
             self._was_disarmed = dis
-            self.sim.set_armed(not dis)
+            self.sim.set_armed(False if dis else self._armed_initially)
             self.log(f"sim_link: t={self.t_s:.3f}s {'disarmed' if dis else 're-armed'}")
 
     def _truth_row(self) -> None:
@@ -463,7 +465,7 @@ class VehicleLink:
             offset_rx_pitch=self.last_offset[1],
             offset_rx_count=self.c["offsets_accepted"],
             offset_rx_time_usec=self.last_offset_usec,
-            faults_active=self.faults.active_names(self.t_s),
+            faults_active=self.faults.active_mask(self.t_s),
             lockstep_timeouts=self.c["lockstep_timeouts"],
         )
         self._truth.write(row)

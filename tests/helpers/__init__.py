@@ -1,0 +1,1 @@
+"""Shared test helpers (sim_link processes, MAVLink peers)."""
