@@ -8,7 +8,8 @@ The offset contract (DESIGN.md): offsets [normalized torque] are added to the
 roll/pitch PID output before the mixer, clamped per axis to
 ``offset_authority``, and dropped to zero when the last one is older than
 ``offset_timeout_s`` of sim (FCU) time, or while disarmed. A non-finite
-offset is rejected (not stored), so it times out like a missing one.
+offset is rejected (not stored), so it times out like a missing one; offsets
+arriving while disarmed are ignored, and disarming forgets the stored one.
 
 Pure: no I/O, no clock; :class:`Autopilot.tick` is called once per control
 period with the sensor values and the setpoint.
@@ -114,6 +115,7 @@ class Autopilot:
         self.offset_t_s = -math.inf
         self.offsets_received = 0
         self.offsets_rejected = 0
+        self.offsets_ignored = 0
         self.att_target = (0.0, 0.0, 0.0)
         self.rate_target = (0.0, 0.0, 0.0)
         self.thrust_n = self.p.nominal_mass_kg * self.g
@@ -125,9 +127,20 @@ class Autopilot:
 
     # ---- offsets
 
+    def set_armed(self, flag: bool) -> None:
+        """Arm or disarm. Disarming forgets the stored offset."""
+        if not flag:
+            self.offset_raw = (0.0, 0.0)
+            self.offset_t_s = -math.inf
+        self.armed = bool(flag)
+
     def set_offset(self, t_s: float, tau_roll: float, tau_pitch: float) -> bool:
         """An offset [normalized torque] arrived at sim time t_s [s].
-        Returns False (and stores nothing) if it is not finite."""
+        Returns False (and stores nothing) if it is not finite or the vehicle
+        is disarmed (counted in offsets_rejected / offsets_ignored)."""
+        if not self.armed:
+            self.offsets_ignored += 1
+            return False
         if not (math.isfinite(tau_roll) and math.isfinite(tau_pitch)):
             self.offsets_rejected += 1
             return False

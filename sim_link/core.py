@@ -82,7 +82,7 @@ class Sim:
         self.traj = make_trajectory(scn.trajectory)
         self.ap = Autopilot(AutopilotParams.from_dict({**self.vp.autopilot, **scn.autopilot}),
                             self.vp.gravity_mps2, 4.0 * self.vp.thrust_max_n)
-        self.ap.armed = scn.armed
+        self.ap.set_armed(scn.armed)
         self.phys = QuadPhysics(self.vp)
         self.state = dist.VehicleState()
         # One child generator per disturbance: adding one never changes another's draws.
@@ -127,10 +127,10 @@ class Sim:
 
     def set_armed(self, flag: bool) -> None:
         """Arm/disarm; disarmed, offsets are ignored (see module docstring)."""
-        self.ap.armed = bool(flag)
+        self.ap.set_armed(flag)
 
     def set_offset(self, tau_roll: float, tau_pitch: float) -> bool:
-        """An offset arrived now [normalized torque]; False if rejected (non-finite)."""
+        """An offset arrived now [normalized torque]; False if rejected (non-finite) or ignored (disarmed)."""
         return self.ap.set_offset(self.t_s, tau_roll, tau_pitch)
 
     def advance(self, dt_s: float) -> None:
