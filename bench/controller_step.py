@@ -1,9 +1,9 @@
 """Fast-path step time per controller, and one training cycle's time.
 
 Run: python bench/controller_step.py [--steps N]
-Prints, per controller, the mean and p99 of update() in microseconds measured
-on steps that do NOT hand a buffer to the trainer (trainer="process", so the
-training runs in its worker, as deployed), then the wall time of one DNAC and
+Prints, per controller, the p50 and p99 of update() in microseconds on the
+steps that do not hand a full buffer to the trainer (trainer="process", so the
+training runs in its worker, as deployed), the mean of the steps that do, then the wall time of one DNAC and
 one DMRAC training cycle run inline. Figures drift on a shared machine; compare
 them side by side within one run.
 """
@@ -21,26 +21,32 @@ from dnacd.control.trainer import InlineTrainer, TrainConfig, TrainJob
 from dnacd.control.features import FeatureNet
 
 
-def bench_controller(name: str, steps: int) -> tuple[float, float]:
+def bench_controller(name: str, steps: int) -> tuple[float, float, float]:
     params = {"trainer": "process"} if name in ("dnac", "dmrac") else {}
     c = make_controller(name, params, seed=1)
     rng = np.random.default_rng(0)
     times = np.empty(steps)
+    handoff = np.zeros(steps, dtype=bool)  # steps that handed a full buffer to the trainer
     t_us = 0
     try:
         for i in range(steps + 500):
             t_us += 4000
             ph = 2 * math.pi * 0.5 * t_us * 1e-6
             x = (0.1 * math.sin(ph) + 0.01 * rng.standard_normal(), 0.05 * math.cos(ph))
+            trainer = getattr(c, "trainer", None)
+            before = trainer.pending if trainer is not None else None
             t0 = time.perf_counter_ns()
             c.update(t_us, x, (0.05, -0.02), (0.1 * math.sin(ph + 0.2), 0.0), (0.0, 0.0), (0.02, -0.01))
             dt = time.perf_counter_ns() - t0
             if i >= 500:
                 times[i - 500] = dt
+                handoff[i - 500] = trainer is not None and trainer.pending is not None and before is None
     finally:
         c.close()
     times /= 1000.0
-    return float(np.median(times)), float(np.percentile(times, 99))
+    rest = times[~handoff]
+    ho = float(np.mean(times[handoff])) if handoff.any() else float("nan")
+    return float(np.median(rest)), float(np.percentile(rest, 99)), ho
 
 
 def bench_training(kind: str, reps: int = 5) -> float:
@@ -55,8 +61,9 @@ def bench_training(kind: str, reps: int = 5) -> float:
     rng = np.random.default_rng(0)
     ts = []
     for k in range(reps):
-        job = TrainJob(k, rng.standard_normal((8, 2)), rng.standard_normal((100, n_in)),
-                       rng.standard_normal((100, 2)), rng.standard_normal((100, 2)))
+        rows = rng.standard_normal((100, n_in + 4))
+        job = TrainJob(k, rng.standard_normal((8, 2)), rows, inp_cols=(0, n_in), offset_cols=(n_in, n_in + 2),
+                       target_cols=(n_in + 2, n_in + 4))
         t0 = time.perf_counter()
         tr.submit(job)
         tr.poll()
@@ -68,10 +75,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000)
     args = ap.parse_args()
-    print(f"{'controller':<14} {'p50_us':>8} {'p99_us':>8}")
+    print(f"{'controller':<14} {'p50_us':>8} {'p99_us':>8} {'handoff_us':>11}")
     for name in CONTROLLER_NAMES:
-        p50, p99 = bench_controller(name, args.steps)
-        print(f"{name:<14} {p50:8.1f} {p99:8.1f}")
+        p50, p99, ho = bench_controller(name, args.steps)
+        print(f"{name:<14} {p50:8.1f} {p99:8.1f} {ho:11.1f}")
+    print("p50/p99: steps that do not hand a buffer to the trainer; handoff_us: mean of the 1-in-M steps that do")
     print(f"training cycle (25 Adam steps, inline): dnac {bench_training('dnac'):.1f} ms, "
           f"dmrac {bench_training('dmrac'):.1f} ms")
 

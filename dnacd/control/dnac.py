@@ -249,10 +249,10 @@ class DNAC(ControllerBase):
         buf = self._buf
         buf.append((x_dot[0], x_dot[1], x[0], x[1], g * u_total[0], g * u_total[1]))
         if len(buf) == self.p.memory:
-            b = np.array(buf)
             self._buf = []
-            job = TrainJob(self.cycles, self.W, b[:, 2:4].copy(), b[:, 4:6].copy(), b[:, 0:2].copy(),
+            job = TrainJob(self.cycles, self._W, buf, inp_cols=(2, 4), offset_cols=(4, 6), target_cols=(0, 2),
                            debug=self._debug_next)
+            self._W = [w[:] for w in self._W]  # the job keeps the W_hat it was given
             self._debug_next = ""
             self.trainer.submit(job)
             self._rule.start(t_us)

@@ -211,8 +211,7 @@ class DMRAC(_RefModelMRAC):
 
     def _init_training(self) -> None:
         p = self.p
-        self._buf = np.zeros((p.memory, 6))  # [z(4), y(2)]
-        self._n = 0
+        self._buf: list = []
         self.cycles = 0
         self.last_loss = float("nan")
         self._rule = ApplyRule(int(p.apply_delay_ms * 1000), wait=self.lockstep, timeout_s=p.trainer_timeout_s)
@@ -238,19 +237,16 @@ class DMRAC(_RefModelMRAC):
                     self.cycles += 1
                     self.last_loss = res.mean_loss
             return
-        row = self._buf[self._n]
-        row[0:4] = z
-        row[4:6] = self.nu
-        self._n += 1
-        if self._n == self.p.memory:
-            b = self._buf
-            W = self.W.copy()
+        self._buf.append((*z, *self.nu))  # [z(4), y(2)]
+        if len(self._buf) == self.p.memory:
             n_phi = self.net.n_out
+            bias = tuple(self.W[n_phi])
             # pred = Phi(z) @ W[:n_phi] + W[n_phi] (the bias feature), target = y.
-            job = TrainJob(self.cycles, W[:n_phi], b[:, 0:4].copy(), np.tile(W[n_phi], (self.p.memory, 1)),
-                           b[:, 4:6].copy(), debug=self._debug_next)
+            rows = [r + bias for r in self._buf]
+            self._buf = []
+            job = TrainJob(self.cycles, self.W[:n_phi].copy(), rows, inp_cols=(0, 4), offset_cols=(6, 8),
+                           target_cols=(4, 6), debug=self._debug_next)
             self._debug_next = ""
-            self._n = 0
             self.trainer.submit(job)
             self._rule.start(t_us)
 
@@ -270,7 +266,7 @@ class DMRAC(_RefModelMRAC):
 
     def _snapshot(self) -> dict:
         d = super()._snapshot()
-        d.update({"trainer_cycles": self.cycles, "last_loss": self.last_loss, "buffer_fill": self._n,
+        d.update({"trainer_cycles": self.cycles, "last_loss": self.last_loss, "buffer_fill": len(self._buf),
                   "training_pending": self._rule.t_fill_us is not None})
         return d
 

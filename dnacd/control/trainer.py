@@ -52,12 +52,22 @@ class TrainConfig:
 
 @dataclass
 class TrainJob:
+    """One buffer to train on. ``rows`` (M x k, any array-like: the fast path
+    hands over its list of tuples as is, converting costs the worker, not the
+    control step) and the column slices that make inp, offset and target."""
+
     cycle: int
-    W: np.ndarray          # (n_features, 2) outer weights, held fixed
-    inp: np.ndarray        # (M, n_in)
-    offset: np.ndarray     # (M, 2)
-    target: np.ndarray     # (M, 2)
+    W: object              # (n_features, 2) outer weights, held fixed
+    rows: object           # (M, k) samples
+    inp_cols: tuple        # (start, stop) of the network input in a row
+    offset_cols: tuple     # (start, stop) of the additive offset
+    target_cols: tuple     # (start, stop) of the target
     debug: str = ""        # "crash" | "hang" (fault injection for tests), else ""
+
+    def arrays(self):
+        a = np.asarray(self.rows, dtype=float)
+        return (np.asarray(self.W, dtype=float), a[:, slice(*self.inp_cols)],
+                a[:, slice(*self.offset_cols)], a[:, slice(*self.target_cols)])
 
 
 @dataclass
@@ -127,12 +137,9 @@ class TorchTrainerCore:
         torch = self.torch
         t0 = time.perf_counter()
         cfg = self.cfg
-        W = torch.as_tensor(job.W, dtype=torch.float64)  # fixed: no grad
-        inp = torch.as_tensor(job.inp, dtype=torch.float64)
-        off = torch.as_tensor(job.offset, dtype=torch.float64)
-        tgt = torch.as_tensor(job.target, dtype=torch.float64)
+        W, inp, off, tgt = (torch.as_tensor(a, dtype=torch.float64) for a in job.arrays())  # W: fixed, no grad
         losses = []
-        for batch in batch_plan(job.inp.shape[0], cfg.batch_size, cfg.epochs, cfg.seed, job.cycle):
+        for batch in batch_plan(inp.shape[0], cfg.batch_size, cfg.epochs, cfg.seed, job.cycle):
             idx = torch.as_tensor(batch)
             pred = self.net(inp[idx]) @ W + off[idx]
             loss = torch.nn.functional.smooth_l1_loss(pred, tgt[idx], beta=cfg.beta)
@@ -279,6 +286,21 @@ class ProcessTrainer(_TrainerBase):
         # Wait for the worker to import torch, so the first cycle is not slow.
         if not self._conn.poll(start_timeout_s) or self._conn.recv() != "ready":
             raise RuntimeError("trainer worker did not start")
+        # Pickling and writing a job (~1 ms under load) happens in this thread,
+        # between control steps, not inside the step that filled the buffer.
+        self._outbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._sender = threading.Thread(target=self._send_loop, name="dnacd-trainer-send", daemon=True)
+        self._sender.start()
+
+    def _send_loop(self) -> None:
+        while True:
+            job = self._outbox.get()
+            try:
+                self._conn.send(job)
+            except (OSError, BrokenPipeError, ValueError):
+                pass  # the worker is dead (health() reports it) or closing
+            if job is None:
+                return
 
     @property
     def pid(self) -> int | None:
@@ -287,10 +309,7 @@ class ProcessTrainer(_TrainerBase):
     def submit(self, job: TrainJob) -> None:
         self.pending = job
         self.submitted_at = time.monotonic()
-        try:
-            self._conn.send(job)
-        except (OSError, BrokenPipeError):
-            pass  # the worker is dead; health() reports it
+        self._outbox.put(job)
 
     def _recv(self, timeout_s: float) -> TrainResult | None:
         try:
@@ -314,10 +333,8 @@ class ProcessTrainer(_TrainerBase):
         return self._proc.is_alive()
 
     def close(self) -> None:
-        try:
-            self._conn.send(None)
-        except (OSError, BrokenPipeError):
-            pass
+        self._outbox.put(None)
+        self._sender.join(timeout=2.0)
         self._proc.join(timeout=2.0)
         if self._proc.is_alive():
             self._proc.kill()

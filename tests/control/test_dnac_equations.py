@@ -91,9 +91,9 @@ def test_smooth_l1_matches_torch_and_the_papers_formula():
         assert smooth_l1(pred, tgt, beta) == pytest.approx(ref, rel=1e-12)
 
 
-def _job(rng, cycle=0, W=None):
-    return TrainJob(cycle, rng.normal(size=(8, 2)) if W is None else W, rng.uniform(-0.5, 0.5, (100, 2)),
-                    rng.normal(size=(100, 2)), rng.normal(size=(100, 2)))
+def _job(rng, cycle=0):
+    rows = np.hstack([rng.uniform(-0.5, 0.5, (100, 2)), rng.normal(size=(100, 2)), rng.normal(size=(100, 2))])
+    return TrainJob(cycle, rng.normal(size=(8, 2)), rows, inp_cols=(0, 2), offset_cols=(2, 4), target_cols=(4, 6))
 
 
 def test_training_loss_is_smooth_l1_of_the_papers_prediction():
@@ -104,8 +104,9 @@ def test_training_loss_is_smooth_l1_of_the_papers_prediction():
     job = _job(rng)
     res = TorchTrainerCore(cfg, net.get_weights()).train(job)
     first = batch_plan(100, 20, 5, 9, 0)[0]
-    pred = net.forward_batch(job.inp[first]) @ job.W + job.offset[first]
-    assert res.losses[0] == pytest.approx(smooth_l1(pred, job.target[first], 0.7), rel=1e-12)
+    W, inp, offset, target = job.arrays()
+    pred = net.forward_batch(inp[first]) @ W + offset[first]
+    assert res.losses[0] == pytest.approx(smooth_l1(pred, target[first], 0.7), rel=1e-12)
 
 
 def test_one_cycle_is_25_adam_steps_on_the_inner_layers_only():
@@ -116,7 +117,7 @@ def test_one_cycle_is_25_adam_steps_on_the_inner_layers_only():
     core.opt.step = lambda *a, **k: (calls.append(1), orig(*a, **k))[1]
     rng = np.random.default_rng(5)
     job = _job(rng)
-    W_before = job.W.copy()
+    W_before = np.array(job.W, copy=True)
     res = core.train(job)
     assert len(calls) == 25 and res.steps == 25 and len(res.losses) == 25
     # Adam's own step counter, per inner parameter: 25 each.
@@ -142,6 +143,7 @@ def test_replay_buffer_holds_total_torque_times_g_hat_and_weights_swap_after_app
 
     def spy(job):
         seen["job"] = job
+        seen["W_now"] = c.W
         orig(job)
 
     c.trainer.submit = spy
@@ -149,11 +151,13 @@ def test_replay_buffer_holds_total_torque_times_g_hat_and_weights_swap_after_app
     c.W = np.full((8, 2), 0.1)  # non-zero W_hat so the inner layers get a gradient
     for k in range(20):
         c.update(k * 4000, (0.01 * k, -0.02 * k), (0.3, -0.1 * k), (0, 0), (0, 0), (0.05, -0.01 * k))
-    job = seen["job"]
-    np.testing.assert_allclose(job.offset[:, 0], 100.0 * 0.05)
-    np.testing.assert_allclose(job.offset[:, 1], 100.0 * -0.01 * np.arange(20))
-    np.testing.assert_allclose(job.target[:, 1], -0.1 * np.arange(20))
-    np.testing.assert_allclose(job.inp[:, 0], 0.01 * np.arange(20))
+    W, inp, offset, target = seen["job"].arrays()
+    np.testing.assert_array_equal(W, seen["W_now"])  # the W_hat of the fill step, held fixed for training
+    assert not np.array_equal(W, np.full((8, 2), 0.1))  # (the outer law had adapted it meanwhile)
+    np.testing.assert_allclose(offset[:, 0], 100.0 * 0.05)  # g_hat * total torque
+    np.testing.assert_allclose(offset[:, 1], 100.0 * -0.01 * np.arange(20))
+    np.testing.assert_allclose(target[:, 1], -0.1 * np.arange(20))  # x_dot
+    np.testing.assert_allclose(inp[:, 0], 0.01 * np.arange(20))  # x
     t_fill = 19 * 4000
     # Not yet at t_fill + 20 ms: old weights.
     for k in range(20, 24):
