@@ -101,12 +101,12 @@ def parse_section(section: dict | None) -> TelemetryConfig:
         raise TelemetryConfigError(f"telemetry.path={path!r}: must be a non-empty file path (e.g. dnacd.rrd)")
 
     rate_hz = section.get("rate_hz", d.rate_hz)
-    if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float)) or not (0.5 <= rate_hz <= 200):
-        raise TelemetryConfigError(f"telemetry.rate_hz={rate_hz!r}: must be a number in 0.5..200 [Hz]")
+    if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float)) or not (0.1 <= rate_hz <= 1000):
+        raise TelemetryConfigError(f"telemetry.rate_hz={rate_hz!r}: must be a number in 0.1..1000 [Hz]")
 
     buffer_steps = section.get("buffer_steps", d.buffer_steps)
-    if isinstance(buffer_steps, bool) or not isinstance(buffer_steps, int) or not (16 <= buffer_steps <= 10_000_000):
-        raise TelemetryConfigError(f"telemetry.buffer_steps={buffer_steps!r}: must be an integer in 16..10000000 [rows]")
+    if isinstance(buffer_steps, bool) or not isinstance(buffer_steps, int) or not (10 <= buffer_steps <= 10_000_000):
+        raise TelemetryConfigError(f"telemetry.buffer_steps={buffer_steps!r}: must be an integer in 10..10000000 [rows]")
 
     return TelemetryConfig(
         mode=mode, url=url, bind=str(bind), grpc_port=grpc_port, web_port=web_port,

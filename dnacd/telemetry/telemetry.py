@@ -239,8 +239,10 @@ class Telemetry:
         try:
             p, v, q = pos_ned, vel_ned, quat_wxyz
             wall = self._time()
-            # rerun wants quaternions as (x, y, z, w).
-            self._poses.push((t_fcu_us, wall, p[0], p[1], p[2], v[0], v[1], v[2], q[1], q[2], q[3], q[0]))
+            if q is None:  # position only: the box is drawn level
+                self._poses.push((t_fcu_us, wall, p[0], p[1], p[2], v[0], v[1], v[2], _NAN, _NAN, _NAN, _NAN))
+            else:  # rerun wants quaternions as (x, y, z, w)
+                self._poses.push((t_fcu_us, wall, p[0], p[1], p[2], v[0], v[1], v[2], q[1], q[2], q[3], q[0]))
             if target_ned is not None:
                 self._targets.push((t_fcu_us, target_ned[0], target_ned[1], target_ned[2]))
         except Exception:
@@ -440,10 +442,11 @@ class Telemetry:
             return
         a, bad = _to_float_rows(rows, _POSE_COLS)
         self._bad_rows += bad
-        a = a[np.isfinite(a).all(axis=1)]
+        a = a[np.isfinite(a[:, :8]).all(axis=1)]
         if len(a) == 0:
             return
-        q = a[:, 8:12]
+        # Missing or degenerate quaternions become identity (drawn level).
+        q = np.nan_to_num(a[:, 8:12], nan=0.0, posinf=0.0, neginf=0.0)
         qn = np.linalg.norm(q, axis=1, keepdims=True)
         q = np.where(qn > 1e-9, q / np.maximum(qn, 1e-12), np.array([0.0, 0.0, 0.0, 1.0]))
         idx = self._indexes(a)
