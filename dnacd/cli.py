@@ -172,6 +172,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     except config_mod.ConfigError as exc:
         log.error("invalid configuration: %s", exc)
         return int(Exit.ERROR)
+    if getattr(args, "allow_debug", False):
+        # Until the schema has [control] allow_debug, the hidden flag sets it
+        # (ControlServer reads cfg.control["allow_debug"]).
+        cfg.control["allow_debug"] = True
+        log.warning("debug control commands enabled (debug_stall): never in flight")
     level = _config_log_level(cfg)
     if level and not args.log_level:
         try:
@@ -501,6 +506,7 @@ def build_parser(load_extra: str | None = None) -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run the daemon in the foreground (what systemd runs)")
     _add_run_flags(p)
+    p.add_argument("--allow-debug", action="store_true", help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("start", help="start the daemon in the background, return once ready")
