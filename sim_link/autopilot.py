@@ -42,7 +42,8 @@ class AutopilotParams:
     pos_p: tuple = (1.2, 1.2, 1.5)  # [1/s]
     vel_max_mps: float = 3.0
     vel_p: tuple = (2.2, 2.2, 3.0)  # [1/s]
-    vel_i: tuple = (0.4, 0.4, 1.0)  # [1/s^2]
+    vel_i: tuple = (1.0, 1.0, 2.0)  # [1/s^2]
+    vel_i_max_mps2: float = 4.0  # |I contribution| limit [m/s^2]
     vel_d: tuple = (0.0, 0.0, 0.0)  # [-]
     acc_max_mps2: float = 6.0
     tilt_max_rad: float = 0.6
@@ -174,8 +175,12 @@ class Autopilot:
         self.prev_ev = ev
         acc = [0.0, 0.0, 0.0]
         for i in range(3):
-            self.vel_int[i] = _clamp(self.vel_int[i] + ev[i] * dt, 2.0)  # [m/s s] anti-windup
-            acc[i] = ad[i] + p.vel_p[i] * ev[i] + p.vel_i[i] * self.vel_int[i] + p.vel_d[i] * dev[i]
+            # Anti-windup: the I contribution is limited to vel_i_max_mps2.
+            ki = p.vel_i[i]
+            if ki > 0.0:
+                lim = p.vel_i_max_mps2 / ki
+                self.vel_int[i] = _clamp(self.vel_int[i] + ev[i] * dt, lim)
+            acc[i] = ad[i] + p.vel_p[i] * ev[i] + ki * self.vel_int[i] + p.vel_d[i] * dev[i]
         h = math.hypot(acc[0], acc[1])
         if h > p.acc_max_mps2:
             acc[0] *= p.acc_max_mps2 / h

@@ -315,7 +315,9 @@ class Bottle(Disturbance):
         P, _ = self._attach(y, st.R)
         dx, dy, dz = y[a] - P[0], y[a + 1] - P[1], y[a + 2] - P[2]
         # Swing: angle of the string from the vertical [rad].
-        return {"force_ned": F, "torque_body": T, "info": {"swing_rad": math.atan2(math.hypot(dx, dy), dz)}}
+        return {"force_ned": F, "torque_body": T,
+                "info": {"swing_rad": math.atan2(math.hypot(dx, dy), dz),
+                         "pos_n": y[a], "pos_e": y[a + 1], "pos_d": y[a + 2]}}
 
 
 class Walls(Disturbance):

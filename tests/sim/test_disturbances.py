@@ -1,0 +1,192 @@
+"""Each disturbance shows its effect in the ground truth; same seed -> same truth."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim_link.core import Sim
+from sim_link.disturbances import Fan, _Gauss, _OU
+from sim_link.physics import euler_to_quat, load_vehicle, quat_to_rot
+from sim_link.scenario import parse_scenario
+
+TICK = 1 / 250
+
+
+def _run(raw: dict, t_s: float, seed: int = 0) -> dict[str, np.ndarray]:
+    sim = Sim(parse_scenario({"trajectory": {"type": "hover"}, **raw}, "dist-test"), seed=seed)
+    rows = []
+    for _ in range(int(round(t_s / TICK))):
+        sim.advance(TICK)
+        rows.append(sim.truth())
+    return {k: np.array([r[k] for r in rows]) for k in rows[0]}
+
+
+def _att_err(c, sl=slice(None)):
+    return c["roll_target"][sl] - c["roll"][sl], c["pitch_target"][sl] - c["pitch"][sl]
+
+
+def test_fan_jet_profile():
+    vp = load_vehicle("quad_companion")
+    fan = Fan({**Fan.PARAMS, "outlet_ned": [0.0, 0.0, -1.0], "direction_ned": [1.0, 0.0, 0.0]},
+              vp, np.random.default_rng(0))
+    assert fan.mean_speed((1.0, 0.0, -1.0)) == pytest.approx(8.0)  # inside the potential core
+    assert fan.mean_speed((3.0, 0.0, -1.0)) == pytest.approx(8.0 * 1.5 / 3.0)  # 1/x decay
+    assert fan.mean_speed((-0.5, 0.0, -1.0)) == 0.0  # behind the fan
+    off = fan.mean_speed((2.0, 0.8, -1.0))
+    assert 0.0 < off < 0.5 * fan.mean_speed((2.0, 0.0, -1.0))  # off axis
+
+
+def test_fan_blows_the_vehicle_and_tilts_it_into_the_wind():
+    fan = {"type": "fan", "outlet_ned": [1.0, 0.0, -1.0], "direction_ned": [-1.0, 0.0, 0.0], "start_s": 1.0}
+    c = _run({"disturbance": [fan]}, 5.0)
+    before, after = c["t_s"] < 1.0, c["t_s"] > 3.0
+    assert c["fan_on"][before].max() == 0 and c["fan_on"][after].min() == 1
+    assert np.all(c["fan_fn"][before] == 0.0)
+    assert c["fan_wind_mps"][after].mean() == pytest.approx(8.0, rel=0.1)
+    assert np.std(c["fan_wind_mps"][after]) > 0.3  # turbulence
+    # ~0.5 rho CdA v^2 = 0.5 * 1.225 * 0.05 * 64 = 2 N southward
+    assert c["fan_fn"][after].mean() == pytest.approx(-1.96, rel=0.25)
+    assert c["fan_ty"][after].mean() != 0.0  # moment from the centre of pressure
+    # the autopilot tilts north (nose down: negative pitch) to hold position
+    assert c["pitch_target"][after].mean() < -math.radians(4)
+    assert np.abs(c["pos_n"][after]).max() < 0.4  # blown south by the step, then recovering
+    assert abs(c["pos_n"][-1]) < 0.5 * abs(c["pos_n"][after][0])
+    # the CoP moment leaves a pitch attitude-error bias (the PID has no attitude I term)
+    _, ep = _att_err(c, after)
+    assert abs(ep.mean()) > math.radians(0.3)
+
+
+def test_bottle_hangs_pulls_and_biases_roll_and_pitch():
+    c = _run({"disturbance": [{"type": "bottle"}]}, 4.0)
+    late = c["t_s"] > 2.0
+    w = 0.125 * 9.81
+    assert c["bottle_fd"][late].mean() == pytest.approx(w, rel=0.03)  # string carries the weight
+    # weight at (-0.177, +0.177) body: +roll and +pitch torque of 0.177 * w = 0.217 N m each
+    assert c["bottle_tx"][late].mean() == pytest.approx(0.1768 * w, rel=0.05)
+    assert c["bottle_ty"][late].mean() == pytest.approx(0.1768 * w, rel=0.05)
+    er, ep = _att_err(c, late)
+    # bias = torque / (P * scale) = 0.217 / (1.8 * 2.0) = 0.060 rad, vehicle rolled/pitched +
+    assert er.mean() == pytest.approx(-0.060, rel=0.15)
+    assert ep.mean() == pytest.approx(-0.060, rel=0.15)
+    assert c["thrust_target"][late].mean() > 0.49 * (1 + 0.125 / 1.8 * 0.8)
+
+
+def test_bottle_swings_and_sloshes_when_the_vehicle_moves():
+    c = _run({"trajectory": {"type": "circle", "radius_m": 1.0, "period_s": 4.0, "ramp_s": 1.0},
+              "disturbance": [{"type": "bottle"}]}, 6.0)
+    late = c["t_s"] > 2.0
+    sw = c["bottle_swing_rad"][late]
+    assert sw.mean() > math.radians(5)  # centripetal swing, r w^2 / g ~ 0.25
+    # The swung-out bottle pulls outward with its centripetal force m r_b w^2
+    # (r_b: the bottle's own radius, ~1.1 m), rotating with the circle...
+    fh = np.hypot(c["bottle_fn"][late], c["bottle_fe"][late])
+    r_b = np.hypot(c["bottle_pos_n"][late], c["bottle_pos_e"][late])
+    assert fh.mean() == pytest.approx(0.125 * (2 * math.pi / 4) ** 2 * r_b.mean(), rel=0.1)
+    assert r_b.mean() > 1.0
+    assert np.corrcoef(c["bottle_fn"][late], c["pos_n"][late])[0, 1] > 0.9
+    # ...but the vehicle tilts into the turn by the same angle as the pendulum, so
+    # in body axes the string still hangs along body z (equivalence principle):
+    # the steady circle leaves the roll/pitch torque at its hover bias.
+    ratios_ned, ratios_body = [], []
+    for i in np.flatnonzero(late):
+        R = np.array(quat_to_rot(*euler_to_quat(c["roll"][i], c["pitch"][i], c["yaw"][i]))).reshape(3, 3)
+        F = np.array([c["bottle_fn"][i], c["bottle_fe"][i], c["bottle_fd"][i]])
+        fb = R.T @ F
+        ratios_ned.append(math.hypot(F[0], F[1]) / F[2])
+        ratios_body.append(math.hypot(fb[0], fb[1]) / fb[2])
+    assert np.mean(ratios_ned) > 0.25
+    assert np.mean(ratios_body) < 0.4 * np.mean(ratios_ned)  # what remains: the free swing
+
+
+def test_slosh_mode_rings_at_its_frequency():
+    """Slosh-only ringing: a bottle whose string starts swinging shows, in the
+    string tension, energy near slosh_freq_hz (the ringing decays slowly)."""
+    c = _run({"disturbance": [{"type": "bottle", "slosh_freq_hz": 3.0, "slosh_damping": 0.02}],
+              "initial": {"vel_ned": [1.0, 0.0, 0.0]}}, 8.0)
+    f = c["bottle_fe"] * 0 + c["bottle_fn"]  # longitudinal pull
+    f = f[c["t_s"] > 1.0] - f[c["t_s"] > 1.0].mean()
+    spec = np.abs(np.fft.rfft(f * np.hanning(len(f))))
+    freqs = np.fft.rfftfreq(len(f), TICK)
+    pend = 1 / (2 * math.pi) * math.sqrt(9.81 / 0.3)  # ~0.91 Hz pendulum
+    peaks = freqs[np.argsort(spec)[-12:]]
+    assert any(abs(p - pend) < 0.25 for p in peaks)
+    assert any(abs(p - 3.0) < 0.5 for p in peaks)
+
+
+def test_walls_pull_toward_the_wall_and_tilt_it_with_noise():
+    wall = {"type": "walls", "segments_ne": [[-2.0, 0.5, 2.0, 0.5]], "range_m": 1.0}  # 0.5 m east
+    c = _run({"disturbance": [wall]}, 4.0)
+    far = _run({"disturbance": [{**wall, "segments_ne": [[-2.0, 3.0, 2.0, 3.0]]}]}, 4.0)
+    late = c["t_s"] > 1.0
+    assert c["walls_dist_m"][late].mean() == pytest.approx(0.5, abs=0.1)
+    assert c["walls_fe"][late].mean() > 0.1  # drawn east, toward the wall
+    assert np.std(c["walls_fe"][late]) > 0.05  # stochastic part
+    assert c["walls_tx"][late].mean() > 0.005  # rolled toward the wall (right side down)
+    assert np.all(far["walls_fe"] == 0.0) and far["walls_dist_m"].min() > 2.0
+    er, _ = _att_err(c, late)
+    er_far, _ = _att_err(far, late)
+    assert np.sqrt(np.mean(er ** 2)) > 3 * np.sqrt(np.mean(er_far ** 2)) + 1e-4
+
+
+def test_added_mass_needs_more_thrust_and_shifts_the_com():
+    c = _run({"disturbance": [{"type": "added_mass", "mass_kg": 0.3, "com_offset_body_m": [0.05, 0.0, 0.0]}]}, 5.0)
+    late = c["t_s"] > 3.0
+    thrust = c["motor0_n"] + c["motor1_n"] + c["motor2_n"] + c["motor3_n"]
+    assert thrust[late].mean() == pytest.approx((1.8 + 0.3) * 9.81, rel=0.01)
+    assert c["added_mass_fd"][late].mean() == pytest.approx(0.3 * 9.81, rel=0.01)
+    # weight 0.05 m forward of the CoM: nose-down torque -> pitch error bias
+    assert c["added_mass_ty"][late].mean() == pytest.approx(-0.05 * 0.3 * 9.81, rel=0.02)
+    _, ep = _att_err(c, late)
+    assert ep.mean() == pytest.approx(0.05 * 0.3 * 9.81 / (1.8 * 2.0), rel=0.1)
+    # sags when the load appears, then the velocity I term brings it back
+    assert abs(c["pos_d"][late].mean() + 1.0) < 0.05
+    assert abs(c["pos_d"][-1] + 1.0) < 0.7 * abs(c["pos_d"][late][0] + 1.0)
+
+
+def test_motor_loss_is_compensated_by_the_others_with_an_attitude_bias():
+    c = _run({"disturbance": [{"type": "motor_loss", "motor": 0, "efficiency": 0.7, "start_s": 1.0}]}, 5.0)
+    late = c["t_s"] > 3.0
+    m = [c[f"motor{i}_n"][late].mean() for i in range(4)]
+    assert sum(m) == pytest.approx(1.8 * 9.81, rel=0.01)
+    # motor 0 (front-right) weakened: its diagonal partner (rear-left) and it must balance
+    # roll and pitch, so the FR/RL pair loses thrust relative to FL/RR only via the yaw loop
+    assert c["motor_loss_on"][late].min() == 1 and c["motor_loss_on"][c["t_s"] < 1.0].max() == 0
+    er, ep = _att_err(c, late)
+    assert math.hypot(er.mean(), ep.mean()) > math.radians(0.5)
+
+
+def test_sensor_noise_is_on_the_estimate_not_the_truth():
+    c = _run({"disturbance": [{"type": "sensor_noise", "att_noise_rad": 0.004, "gyro_noise_radps": 0.0}]}, 6.0)
+    dn = c["roll_est"] - c["roll"]
+    assert np.std(dn) == pytest.approx(0.004, rel=0.5)
+    clean = _run({}, 1.0)
+    assert np.all(clean["roll_est"] == clean["roll"])
+
+
+def test_ou_process_statistics():
+    ou = _OU(_Gauss(np.random.default_rng(3)), sigma=2.0, tau_s=0.1, n=1)
+    xs = np.array([ou.step(0.01)[0] for _ in range(40000)])
+    assert np.std(xs) == pytest.approx(2.0, rel=0.1)
+    lag = int(0.1 / 0.01)
+    rho = np.corrcoef(xs[:-lag], xs[lag:])[0, 1]
+    assert rho == pytest.approx(math.exp(-1), abs=0.08)
+
+
+def test_same_seed_gives_bit_identical_truth_and_another_seed_differs():
+    a = _run_named("exp2_rose", 1.5, 7)
+    b = _run_named("exp2_rose", 1.5, 7)
+    c = _run_named("exp2_rose", 1.5, 8)
+    assert a == b
+    assert a != c
+
+
+def _run_named(name, t_s, seed):
+    sim = Sim(name, seed=seed)
+    rows = []
+    for _ in range(int(round(t_s / TICK))):
+        sim.advance(TICK)
+        rows.append(sim.truth())
+    return rows
