@@ -219,6 +219,8 @@ class Reorder(_PacketFault):
 
     def packets(self, t_s, direction, items):
         held = self._held[direction]
+        if held is not None and held[0] < t_s:
+            held = (t_s,) + held[1:]  # it leaves now, after frames of a later tick
         if not self.applies(t_s, direction):
             if held is not None:
                 self._held[direction] = None
@@ -299,7 +301,7 @@ class BadValue(Fault):
     ``field = "q[0]"``."""
 
     TYPE = "bad_value"
-    PARAMS = {"message": "ATTITUDE", "field": "roll", "value": "nan"}
+    PARAMS = {"message": "ATTITUDE", "field": "roll", "value": None}  # None: "nan"
 
     def _check(self) -> None:
         self.message = str(self.message).upper()
@@ -321,6 +323,8 @@ class BadValue(Fault):
                 self._index = int(idx.rstrip("]"))
             except ValueError:
                 raise ValueError(f"fault 'bad_value': key 'field' value {self.field!r}: bad index") from None
+        if self.value is None:
+            self.value = "nan"
         v = self.value
         if isinstance(v, str):
             if v.lower() not in ("nan", "inf", "-inf", "+inf"):

@@ -151,13 +151,14 @@ class MavPeer:
         self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                                             mavlink.MAV_STATE_ACTIVE))
 
-    def recv(self, timeout: float = 1.0) -> list:
-        """Messages of the next datagram (empty list on timeout)."""
+    def recv(self, timeout: float = 1.0) -> list | None:
+        """Messages of the next datagram (possibly none: a frame can span
+        datagrams after corruption); None on timeout."""
         self.sock.settimeout(timeout)
         try:
             data = self.sock.recv(65536)
         except socket.timeout:
-            return []
+            return None
         self.datagrams += 1
         out = []
         for m in self.rx.parse_buffer(data) or []:
@@ -172,7 +173,7 @@ class MavPeer:
         """The first message of type ``mtype`` satisfying ``pred`` within timeout."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            for m in self.recv(min(0.5, max(0.01, end - time.monotonic()))):
+            for m in self.recv(min(0.5, max(0.01, end - time.monotonic()))) or []:
                 if m.get_type() == mtype and pred(m):
                     return m
         raise TimeoutError(f"no {mtype} within {timeout} s")

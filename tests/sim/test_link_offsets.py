@@ -35,7 +35,7 @@ def test_offsets_applied_clamped_timed_out_foreign_ignored(sim_factory, tmp_path
     act = {}  # FCU time [us] -> controls of ACTUATOR_CONTROL_TARGET
     while True:
         msgs = peer.recv(1.5)
-        if not msgs:
+        if msgs is None:
             break
         for m in msgs:
             if m.get_type() == "ACTUATOR_CONTROL_TARGET":

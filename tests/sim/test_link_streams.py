@@ -17,7 +17,7 @@ C = mavlink
 def _collect(peer: MavPeer, n_datagrams: int) -> list:
     msgs = []
     for _ in range(n_datagrams):
-        msgs += peer.recv(2.0)
+        msgs += peer.recv(2.0) or []
     return msgs
 
 
