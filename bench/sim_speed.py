@@ -1,0 +1,69 @@
+"""Physics speed of sim_link's vehicle core: simulated seconds per wall second.
+
+    python bench/sim_speed.py [--sim-s 20] [--repeat 3] [SCENARIO ...]
+
+For each scenario (default: hover, nominal_circle, exp1_circle, exp2_rose),
+measured side by side in one process, best of --repeat runs:
+
+- physics: Sim.advance() per control tick only (1 kHz RK4 step, autopilot at
+  250 Hz, the scenario's disturbances) - the target is >= 20x real time for
+  exp1_circle;
+- +sample+truth: also Sim.sample() and Sim.truth() every tick (what the
+  MAVLink server does per tick, minus the wire).
+
+The MAVLink lockstep figure (with a trivial responder) is the MAVLink side's
+benchmark. The machine's load average is printed, since other processes on a
+2-core machine change the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from sim_link.core import Sim  # noqa: E402
+from sim_link.scenario import load_scenario  # noqa: E402
+
+
+def run(name: str, sim_s: float, with_truth: bool) -> float:
+    scn = load_scenario(name)
+    sim = Sim(scn)
+    h = 1.0 / scn.control_rate_hz
+    n = int(round(sim_s / h))
+    t0 = time.perf_counter()
+    if with_truth:
+        for _ in range(n):
+            sim.advance(h)
+            sim.sample()
+            sim.truth()
+    else:
+        for _ in range(n):
+            sim.advance(h)
+    return sim_s / (time.perf_counter() - t0)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("scenarios", nargs="*", default=["hover", "nominal_circle", "exp1_circle", "exp2_rose"])
+    ap.add_argument("--sim-s", type=float, default=20.0, help="simulated seconds per run")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per figure (the best is printed)")
+    a = ap.parse_args()
+    print(f"load average {os.getloadavg()[0]:.2f}; {a.sim_s:g} simulated s per run, best of {a.repeat}")
+    print(f"{'scenario':16s} {'physics [x real time]':>22s} {'+sample+truth [x]':>18s} {'us/physics step':>16s}")
+    for name in a.scenarios:
+        phys = max(run(name, a.sim_s, False) for _ in range(a.repeat))
+        full = max(run(name, a.sim_s, True) for _ in range(a.repeat))
+        scn = load_scenario(name)
+        us = 1e6 / (phys * scn.physics_rate_hz)
+        print(f"{name:16s} {phys:22.1f} {full:18.1f} {us:16.1f}")
+        sys.stdout.flush()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
