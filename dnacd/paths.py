@@ -27,7 +27,9 @@ def socket_path(configured: str, *, environ: "os._Environ | dict | None" = None,
 
     1. ``$RUNTIME_DIRECTORY/dnacd.sock`` (systemd ``RuntimeDirectory=dnacd``;
        systemd may list several directories separated by ``:``, the first is used);
-    2. ``/run/dnacd/dnacd.sock`` if that directory exists and is writable;
+    2. ``/run/dnacd/dnacd.sock`` if that directory exists and is writable, or
+       already holds the socket (a client in the socket's group may read the
+       0750 directory without being able to write it);
     3. ``$XDG_RUNTIME_DIR/dnacd.sock`` if set;
     4. ``/tmp/dnacd-<uid>/dnacd.sock``; the directory is created with mode 0700,
        and refused (:class:`SocketPathError`) if another user owns it, because
@@ -43,6 +45,11 @@ def socket_path(configured: str, *, environ: "os._Environ | dict | None" = None,
         return os.path.join(runtime.split(":")[0], SOCKET_NAME)
     if os.path.isdir(system_dir) and os.access(system_dir, os.W_OK | os.X_OK):
         return os.path.join(system_dir, SOCKET_NAME)
+    try:
+        if stat.S_ISSOCK(os.stat(os.path.join(system_dir, SOCKET_NAME)).st_mode):
+            return os.path.join(system_dir, SOCKET_NAME)
+    except OSError:
+        pass
     xdg = env.get("XDG_RUNTIME_DIR", "")
     if xdg:
         return os.path.join(xdg, SOCKET_NAME)

@@ -144,3 +144,18 @@ def test_ready_only_notifier_goes_quiet_after_ready(tmp_path):
     assert sock.recv(64) == b"READY=1"
     assert not n.watchdog() and not n.stopping() and not n.enabled
     sock.close()
+
+
+def test_socket_path_uses_existing_system_socket_even_if_dir_not_writable(tmp_path, monkeypatch):
+    # A client in the socket's group can enter /run/dnacd (0750) but not write it.
+    sysdir = tmp_path / "run-dnacd"
+    sysdir.mkdir()
+    monkeypatch.setattr(paths.os, "access", lambda p, mode: False)  # root would pass os.access
+    env = {"XDG_RUNTIME_DIR": "/x"}
+    assert paths.socket_path("", environ=env, system_dir=str(sysdir)) == "/x/dnacd.sock"
+    s = socket.socket(socket.AF_UNIX)
+    s.bind(str(sysdir / "dnacd.sock"))
+    try:
+        assert paths.socket_path("", environ=env, system_dir=str(sysdir)) == str(sysdir / "dnacd.sock")
+    finally:
+        s.close()
