@@ -496,9 +496,9 @@ class VehicleLink:
         """Tick until the duration or request_stop(); returns the summary dict."""
         opts = self.opts
         loop = asyncio.get_running_loop()
-        wall0 = time.monotonic()
         if opts.lockstep:
             await self._wait_first_peer()
+        wall0 = time.monotonic()  # wall time of the ticking only (not the wait for a peer)
         t0_wall = loop.time()
         next_progress = opts.progress_every_s
         timeout_s = opts.lockstep_timeout_ms / 1000.0
