@@ -294,7 +294,7 @@ class Telemetry:
         try:
             self._send_path(force=True)
             # disconnect() finalizes an .rrd (footer) and closes gRPC connections.
-            self._rec.flush(timeout_sec=2.0)
+            self._rec.flush(timeout_sec=1.0)
         except Exception as e:
             self._note_error(e)
         try:
