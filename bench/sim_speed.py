@@ -13,7 +13,8 @@ measured side by side in one process, best of --repeat runs:
 
 The MAVLink lockstep figure (with a trivial responder) is the MAVLink side's
 benchmark. The machine's load average is printed, since other processes on a
-2-core machine change the figures.
+2-core machine change the wall figures; "per CPU s" divides by this
+process's CPU time instead, i.e. what one idle core would give.
 """
 
 from __future__ import annotations
@@ -30,12 +31,14 @@ from sim_link.core import Sim  # noqa: E402
 from sim_link.scenario import load_scenario  # noqa: E402
 
 
-def run(name: str, sim_s: float, with_truth: bool) -> float:
+def run(name: str, sim_s: float, with_truth: bool) -> tuple[float, float]:
+    """(simulated s per wall s, simulated s per CPU s of this process)."""
     scn = load_scenario(name)
     sim = Sim(scn)
     h = 1.0 / scn.control_rate_hz
     n = int(round(sim_s / h))
     t0 = time.perf_counter()
+    c0 = time.process_time()
     if with_truth:
         for _ in range(n):
             sim.advance(h)
@@ -44,7 +47,7 @@ def run(name: str, sim_s: float, with_truth: bool) -> float:
     else:
         for _ in range(n):
             sim.advance(h)
-    return sim_s / (time.perf_counter() - t0)
+    return sim_s / (time.perf_counter() - t0), sim_s / (time.process_time() - c0)
 
 
 def main() -> int:
@@ -54,13 +57,14 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3, help="runs per figure (the best is printed)")
     a = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f}; {a.sim_s:g} simulated s per run, best of {a.repeat}")
-    print(f"{'scenario':16s} {'physics [x real time]':>22s} {'+sample+truth [x]':>18s} {'us/physics step':>16s}")
+    print(f"{'scenario':16s} {'physics [x real time]':>22s} {'(per CPU s)':>12s} "
+          f"{'+sample+truth [x]':>18s} {'(per CPU s)':>12s} {'us/physics step':>16s}")
     for name in a.scenarios:
         phys = max(run(name, a.sim_s, False) for _ in range(a.repeat))
         full = max(run(name, a.sim_s, True) for _ in range(a.repeat))
         scn = load_scenario(name)
-        us = 1e6 / (phys * scn.physics_rate_hz)
-        print(f"{name:16s} {phys:22.1f} {full:18.1f} {us:16.1f}")
+        us = 1e6 / (phys[0] * scn.physics_rate_hz)
+        print(f"{name:16s} {phys[0]:22.1f} {phys[1]:12.1f} {full[0]:18.1f} {full[1]:12.1f} {us:16.1f}")
         sys.stdout.flush()
     return 0
 

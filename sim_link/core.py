@@ -94,6 +94,9 @@ class Sim:
                 inst.index = self.phys.add_coupled(inst)
                 inst.phys = self.phys
             self.dists.append((spec, inst))
+        self._coupled_dists = [(s, d) for s, d in self.dists if d.coupled]
+        self._sensor_dists = [(s, d) for s, d in self.dists if d.sensor]
+        self._step_dists = [(s, d) for s, d in self.dists if not (d.coupled or d.sensor)]
         sp0 = self.traj.update(0.0)
         init = scn.initial
         self.phys.reset(
@@ -216,7 +219,7 @@ class Sim:
     def _update_state(self, dt: float) -> None:
         st, ph = self.state, self.phys
         y = ph.y
-        st.t_s = self.t_s
+        st.t_s = self.step_i * self.dt
         st.pos = (y[0], y[1], y[2])
         st.vel = (y[3], y[4], y[5])
         st.acc = ph.last_acc_ned
@@ -225,44 +228,45 @@ class Sim:
         st.dt = dt
 
     def _update_disturbances(self, t: float, sensor_tick: bool) -> None:
-        """Evaluate active disturbances at the current state (held over the next step)."""
-        fx = [0.0, 0.0, 0.0]
-        tx = [0.0, 0.0, 0.0]
-        ms = [1.0, 1.0, 1.0, 1.0]
+        """Evaluate active disturbances at the current state (held over the next step).
+
+        Force/torque disturbances every physics step; sensor ones at control
+        ticks; coupled ones (integrated inside the physics) only switch on/off.
+        """
         outs = self._dist_out
         st = self.state
-        for spec, inst in self.dists:
-            on = spec.start_s <= t < spec.end_s
-            if inst.coupled:
-                self.phys.set_coupled_active(inst.index, on)
-            if not on:
-                outs.pop(spec.label, None)
-                if inst.sensor:
+        if self._coupled_dists:
+            for spec, inst in self._coupled_dists:
+                self.phys.set_coupled_active(inst.index, spec.start_s <= t < spec.end_s)
+        if sensor_tick:
+            for spec, inst in self._sensor_dists:
+                if spec.start_s <= t < spec.end_s:
+                    st.dt = self.tick_s
+                    o = inst.update(t, st)
+                    st.dt = self.dt
+                    self._att_noise = o["att_noise_rad"]
+                    self._gyro_noise = o["gyro_noise_radps"]
+                    outs[spec.label] = o
+                else:
+                    outs.pop(spec.label, None)
                     self._att_noise = self._gyro_noise = (0.0, 0.0, 0.0)
+        fn = fe = fd = tx = ty = tz = 0.0
+        ms = None
+        for spec, inst in self._step_dists:
+            if not (spec.start_s <= t < spec.end_s):
+                outs.pop(spec.label, None)
                 continue
-            if inst.sensor:
-                if not sensor_tick:
-                    continue
-                st.dt = self.tick_s
-                o = inst.update(t, st)
-                st.dt = self.dt
-                self._att_noise = o["att_noise_rad"]
-                self._gyro_noise = o["gyro_noise_radps"]
-                outs[spec.label] = o
-                continue
-            if inst.coupled:
-                continue  # integrated inside the physics; reported at the tick
             o = inst.update(t, st)
             outs[spec.label] = o
             f, tq = o["force_ned"], o["torque_body"]
-            fx[0] += f[0]; fx[1] += f[1]; fx[2] += f[2]
-            tx[0] += tq[0]; tx[1] += tq[1]; tx[2] += tq[2]
+            fn += f[0]; fe += f[1]; fd += f[2]
+            tx += tq[0]; ty += tq[1]; tz += tq[2]
             sc = o.get("motor_scale")
             if sc is not None:
-                ms = [a * b for a, b in zip(ms, sc)]
-        self._f_ext = (fx[0], fx[1], fx[2])
-        self._tau_ext = (tx[0], tx[1], tx[2])
-        ms = tuple(ms)
+                ms = sc if ms is None else tuple(x * y for x, y in zip(ms, sc))
+        self._f_ext = (fn, fe, fd)
+        self._tau_ext = (tx, ty, tz)
+        ms = ms or (1.0, 1.0, 1.0, 1.0)
         if ms != self._motor_scale:
             self._motor_scale = ms
             self._cmd_dirty = True

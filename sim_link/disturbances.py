@@ -66,9 +66,19 @@ class _Gauss:
 
     def __call__(self) -> float:
         if not self.buf:
-            self.buf = self.rng.standard_normal(self.block).tolist()
-            self.buf.reverse()
+            self._refill()
         return self.buf.pop()
+
+    def take3(self) -> tuple[float, float, float]:
+        """Three draws at once (the same values three calls would give)."""
+        buf = self.buf
+        if len(buf) < 3:
+            return self(), self(), self()
+        return buf.pop(), buf.pop(), buf.pop()
+
+    def _refill(self) -> None:
+        self.buf = self.rng.standard_normal(self.block).tolist()
+        self.buf.reverse()
 
 
 class _OU:
@@ -88,8 +98,13 @@ class _OU:
             self._b = self.sigma * math.sqrt(1.0 - self._a * self._a)
             self._dt = dt
         a, b, g = self._a, self._b, self.g
-        self.x = [a * v + b * g() for v in self.x]
-        return self.x
+        x = self.x
+        if len(x) == 3:
+            n0, n1, n2 = g.take3()
+            self.x = x = [a * x[0] + b * n0, a * x[1] + b * n1, a * x[2] + b * n2]
+            return x
+        self.x = x = [a * v + b * g() for v in x]
+        return x
 
 
 def _rt_mul(R, v):
@@ -243,6 +258,7 @@ class Bottle(Disturbance):
         self.cs = 2.0 * p["slosh_damping"] * self.ms * ws
         self.cair = p["air_damping_nspm"]
         self.g = vehicle.gravity_mps2
+        self._consts = (self.ks, self.cs, 1.0 / self.mb, 1.0 / self.ms if self.ms > 0 else 0.0, self.g, self.cair)
         self.phys = None  # set by the core: where the coupled state lives
         self.index = -1
 
@@ -285,19 +301,16 @@ class Bottle(Disturbance):
             if tension > 0.0:  # a string cannot push
                 Fx, Fy, Fz = tension * ux, tension * uy, tension * uz
         # Slosh spring-damper between the liquid's moving part and the bottle.
-        ks, cs = self.ks, self.cs
+        ks, cs, imb, ims, g, ca = self._consts
         fsx = -ks * (sx - bx) - cs * (svx - bvx)
         fsy = -ks * (sy - by) - cs * (svy - bvy)
         fsz = -ks * (sz - bz) - cs * (svz - bvz)
-        imb, g, ca = 1.0 / self.mb, self.g, self.cair
         abx = (-Fx - fsx - ca * bvx) * imb
         aby = (-Fy - fsy - ca * bvy) * imb
         abz = (-Fz - fsz - ca * bvz) * imb + g
-        if self.ms > 0:
-            ims = 1.0 / self.ms
-            asx, asy, asz = fsx * ims, fsy * ims, fsz * ims + g
-        else:
-            asx = asy = asz = 0.0
+        # With no slosh mass (ims = 0) its states stay frozen.
+        asx, asy = fsx * ims, fsy * ims
+        asz = (fsz * ims + g) if ims else 0.0
         # Torque about the CoM: r_attach x F, in body axes.
         fbx = R[0] * Fx + R[3] * Fy + R[6] * Fz
         fby = R[1] * Fx + R[4] * Fy + R[7] * Fz

@@ -214,6 +214,7 @@ class QuadPhysics:
         self.vp = vp
         self.m = vp.mass_kg
         self.Ix, self.Iy, self.Iz = vp.inertia_kgm2
+        self.inertia = vp.inertia_kgm2
         self.g = vp.gravity_mps2
         self.tau_m = vp.motor_time_constant_s
         self.kq = vp.yaw_moment_per_thrust_m
@@ -324,25 +325,26 @@ class QuadPhysics:
         tx = d * (t1 + t2 - t0 - t3) + self.tau_ext[0]
         ty = d * (t0 + t2 - t1 - t3) + self.tau_ext[1]
         tz = self.kq * (t0 + t1 - t2 - t3) + self.tau_ext[2]
-        extra: list[float] = []
+        out_extra: list[float] | None = None
         if self.coupled:
             R = quat_to_rot(qw, qx, qy, qz)
             a = N_BASE
-            for j, (c, act) in enumerate(zip(self.coupled, self._coupled_active)):
+            out_extra = []
+            for c, act in zip(self.coupled, self._coupled_active):
                 b = a + c.n_state
                 if act:
                     sd, F, Tq = c.deriv(y, R, y[a:b])
-                    extra.extend(sd)
+                    out_extra += sd
                     fn += F[0]; fe += F[1]; fd += F[2]
                     tx += Tq[0]; ty += Tq[1]; tz += Tq[2]
                 else:
-                    extra.extend([0.0] * c.n_state)
+                    out_extra += [0.0] * c.n_state
                 a = b
         m = self.m
-        Ix, Iy, Iz = self.Ix, self.Iy, self.Iz
+        Ix, Iy, Iz = self.inertia
         c0, c1, c2, c3 = self.t_cmd
         itm = self._itm
-        return [
+        dy = [
             vn, ve, vd,
             fn / m, fe / m, fd / m + self.g,
             0.5 * (-qx * p - qy * q - qz * r),
@@ -353,8 +355,10 @@ class QuadPhysics:
             (ty - (Ix - Iz) * r * p) / Iy,
             (tz - (Iy - Ix) * p * q) / Iz,
             (c0 - t0) * itm, (c1 - t1) * itm, (c2 - t2) * itm, (c3 - t3) * itm,
-            *extra,
         ]
+        if out_extra is not None:
+            dy += out_extra
+        return dy
 
     def coupled_wrench(self, i: int) -> tuple[tuple, tuple]:
         """Force (NED) [N] and torque (body) [N m] coupled disturbance i exerts
@@ -380,8 +384,10 @@ class QuadPhysics:
         y[6] *= n; y[7] *= n; y[8] *= n; y[9] *= n
         self.y = y
         # RK4-weighted mean acceleration over the step (used by lagged reaction models).
-        self.last_acc_ned = tuple(
-            (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) / 6.0 for i in (3, 4, 5)
+        self.last_acc_ned = (
+            (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]) / 6.0,
+            (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4]) / 6.0,
+            (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5]) / 6.0,
         )
 
     # ---- views
