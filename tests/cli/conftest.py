@@ -37,10 +37,10 @@ class Sim:
             return list(csv.DictReader(fh))
 
 
-def start_sim(tmp_path: Path, *extra: str, duration: float = 120.0) -> Sim:
+def start_sim(tmp_path: Path, *extra: str, duration: float = 120.0, scenario: str = "hover") -> Sim:
     rx = tmp_path / f"rx-{time.monotonic_ns()}.csv"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sim_link", "--scenario", "hover", "--link", "udpin:127.0.0.1:0",
+        [sys.executable, "-m", "sim_link", "--scenario", scenario, "--link", "udpin:127.0.0.1:0",
          "--duration", str(duration), "--rx-log", str(rx), *extra],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT)
     deadline = time.monotonic() + 30
@@ -65,6 +65,14 @@ def stop_proc(proc: subprocess.Popen, timeout: float = 10.0) -> int:
             proc.kill()
             proc.wait()
     return proc.returncode
+
+
+@pytest.fixture
+def windy_sim(tmp_path):
+    """exp1_circle: a circle in wind with a hanging payload, so DNAC's offsets are non-zero."""
+    s = start_sim(tmp_path, scenario="exp1_circle")
+    yield s
+    stop_proc(s.proc)
 
 
 @pytest.fixture

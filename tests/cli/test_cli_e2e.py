@@ -34,10 +34,11 @@ def _wait(sock: str, pred, timeout: float = 15.0) -> dict:
         time.sleep(0.2)
 
 
-def test_start_status_cut_resume_stop(sim, tmp_path):
+def test_start_status_cut_resume_stop(windy_sim, tmp_path):
+    sim = windy_sim
     sock = str(tmp_path / "run" / "dnacd.sock")
     log = str(tmp_path / "dnacd.log")
-    started = dnacd("start", "--endpoint", sim.dnacd_endpoint, "--controller", "none",
+    started = dnacd("start", "--endpoint", sim.dnacd_endpoint, "--controller", "dnac",
                     "--socket", sock, "--log-file", log, "--timeout", "60")
     assert started.returncode == 0, started.stderr + open(log).read()
     assert "dnacd started" in started.stdout and log in started.stdout
@@ -56,7 +57,7 @@ def test_start_status_cut_resume_stop(sim, tmp_path):
         assert st["link"]["connected"] is True
         human = dnacd("status", "--socket", sock)
         assert human.returncode == 0
-        for word in ("running", "engaged", "ATTITUDE_TARGET", "p50", "p99", "controller none"):
+        for word in ("running", "engaged", "ATTITUDE_TARGET", "p50", "p99", "controller dnac"):
             assert word in human.stdout, (word, human.stdout)
 
         cut = dnacd("cut", "--reason", "field test", "--socket", sock)
@@ -80,9 +81,11 @@ def test_start_status_cut_resume_stop(sim, tmp_path):
     time.sleep(0.3)
     rows = sim.rx_rows()
     assert len(rows) > 100
+    # DNAC flew with real (non-zero) offsets; the last ones the vehicle got are zero.
+    assert any(float(r["control0"]) != 0.0 or float(r["control1"]) != 0.0 for r in rows)
     last = rows[-1]
     assert float(last["control0"]) == 0.0 and float(last["control1"]) == 0.0
-    # offsets were non-trivial in flight only if the controller made any; 'none' sends zeros
+    assert last["accepted"] == "1"
     assert all(r["target_system"] == "1" and r["group_mlx"] == "0" for r in rows[-10:])
 
 
@@ -144,3 +147,21 @@ def test_client_commands_without_a_daemon(tmp_path):
         res = dnacd(cmd, "--socket", sock)
         assert res.returncode == 3 and "no dnacd is running" in res.stderr, (cmd, res.stderr)
     assert dnacd("frobnicate").returncode == 2
+
+
+def test_help_is_light_and_extras_are_lazy():
+    import subprocess
+    import sys
+
+    code = ("import sys, contextlib, io\n"
+            "from dnacd import cli\n"
+            "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+            "    rc = cli.main(['--help'])\n"
+            "heavy = [m for m in ('torch', 'mavsdk', 'numpy', 'rerun') if m in sys.modules]\n"
+            "print(rc, heavy, 'probe' in out.getvalue())\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.stdout.split("\n")[0] == "0 [] True", res.stdout + res.stderr
+    from dnacd import cli
+
+    for name in cli.available_extras():
+        assert name in cli.EXTRA_COMMANDS
