@@ -541,12 +541,19 @@ def build_parser(load_extra: str | None = None) -> argparse.ArgumentParser:
 
     for name, (module, help_text) in available_extras().items():
         p = sub.add_parser(name, help=help_text)
+        p.set_defaults(func=None, load_error=None)
         if name == load_extra:
-            mod = importlib.import_module(module)
-            mod.add_arguments(p)
-            p.set_defaults(func=mod.main)
-        else:
-            p.set_defaults(func=None)
+            try:
+                mod = importlib.import_module(module)
+                add, run = mod.add_arguments, mod.main
+            except (ImportError, AttributeError) as exc:
+                # A half-installed or unfinished module must not break the CLI.
+                p.set_defaults(load_error=f"{module} cannot be used ({type(exc).__name__}: {exc}); "
+                                          "it must define add_arguments(parser) and main(args)")
+                p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+            else:
+                add(p)
+                p.set_defaults(func=run)
     return parser
 
 
@@ -578,7 +585,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse: 0 for --help/--version, 2 for usage errors
         return int(exc.code or 0)
     if args.func is None:
-        return _fail(Exit.ERROR, f"subcommand {args.command} could not be loaded")
+        return _fail(Exit.ERROR, getattr(args, "load_error", None)
+                     or f"subcommand {args.command} could not be loaded")
     try:
         return int(args.func(args))
     except SystemExit as exc:
