@@ -29,16 +29,16 @@ class AutopilotError(ValueError):
 class AutopilotParams:
     """Gains and limits; units in the names (see sim_link/vehicles/*.toml)."""
 
-    roll_p: float = 1.8  # [normalized torque / rad]
+    roll_p: float = 0.566  # [normalized torque / rad]
     roll_i: float = 0.0  # [normalized torque / (rad s)]
-    roll_d: float = 0.24  # [normalized torque / (rad/s)]
-    pitch_p: float = 1.8
+    roll_d: float = 0.0754  # [normalized torque / (rad/s)]
+    pitch_p: float = 0.566
     pitch_i: float = 0.0
-    pitch_d: float = 0.24
-    yaw_p: float = 1.2
+    pitch_d: float = 0.0754
+    yaw_p: float = 0.625
     yaw_i: float = 0.0
-    yaw_d: float = 0.5
-    integrator_limit: float = 0.1  # |I output| [normalized torque]
+    yaw_d: float = 0.26
+    integrator_limit: float = 0.03  # |I output| [normalized torque]
     pos_p: tuple = (1.2, 1.2, 1.5)  # [1/s]
     vel_max_mps: float = 3.0
     vel_p: tuple = (2.2, 2.2, 3.0)  # [1/s]

@@ -37,8 +37,9 @@ def test_offset_is_added_to_pid_output_before_the_mixer():
     t, r = sim.truth(), ref.truth()
     e_roll = (t["roll_target"] - t["roll"]) - (r["roll_target"] - r["roll"])
     e_pitch = (t["pitch_target"] - t["pitch"]) - (r["pitch_target"] - r["pitch"])
-    assert e_roll == pytest.approx(-0.05 / 1.8, rel=0.1)
-    assert e_pitch == pytest.approx(0.04 / 1.8, rel=0.1)
+    kp = sim.ap.p.roll_p
+    assert e_roll == pytest.approx(-0.05 / kp, rel=0.1)
+    assert e_pitch == pytest.approx(0.04 / kp, rel=0.1)
 
 
 def test_offset_is_clamped_to_authority():
@@ -122,7 +123,8 @@ def test_scenario_overrides_autopilot_gains():
     """A stronger attitude P (the 'stronger PID' baseline) cuts the bias a
     constant disturbance torque leaves, in proportion."""
     errs = []
-    for p in (1.8, 3.6):
+    kp = _hover().ap.p.roll_p
+    for p in (kp, 2 * kp):
         sim = _hover(autopilot={"roll_p": p}, disturbance=[{"type": "added_mass", "mass_kg": 0.2,
                                                              "com_offset_body_m": [0.0, 0.1, 0.0]}])
         sim.advance(4.0)

@@ -13,6 +13,8 @@ from sim_link.physics import euler_to_quat, load_vehicle, quat_to_rot
 from sim_link.scenario import parse_scenario
 
 TICK = 1 / 250
+_VP = load_vehicle("quad_companion")
+KP_NM = _VP.autopilot["roll_p"] * _VP.torque_scale_nm[0]  # attitude P gain [N m / rad]
 
 
 def _run(raw: dict, t_s: float, seed: int = 0) -> dict[str, np.ndarray]:
@@ -68,9 +70,9 @@ def test_bottle_hangs_pulls_and_biases_roll_and_pitch():
     assert c["bottle_tx"][late].mean() == pytest.approx(0.1768 * w, rel=0.05)
     assert c["bottle_ty"][late].mean() == pytest.approx(0.1768 * w, rel=0.05)
     er, ep = _att_err(c, late)
-    # bias = torque / (P * scale) = 0.217 / (1.8 * 2.0) = 0.060 rad, vehicle rolled/pitched +
-    assert er.mean() == pytest.approx(-0.060, rel=0.15)
-    assert ep.mean() == pytest.approx(-0.060, rel=0.15)
+    # bias = torque / (P * scale) = 0.217 / 3.6 = 0.060 rad, vehicle rolled/pitched +
+    assert er.mean() == pytest.approx(-0.1768 * w / KP_NM, rel=0.15)
+    assert ep.mean() == pytest.approx(-0.1768 * w / KP_NM, rel=0.15)
     assert c["thrust_target"][late].mean() > 0.49 * (1 + 0.125 / 1.8 * 0.8)
 
 
@@ -140,7 +142,7 @@ def test_added_mass_needs_more_thrust_and_shifts_the_com():
     # weight 0.05 m forward of the CoM: nose-down torque -> pitch error bias
     assert c["added_mass_ty"][late].mean() == pytest.approx(-0.05 * 0.3 * 9.81, rel=0.02)
     _, ep = _att_err(c, late)
-    assert ep.mean() == pytest.approx(0.05 * 0.3 * 9.81 / (1.8 * 2.0), rel=0.1)
+    assert ep.mean() == pytest.approx(0.05 * 0.3 * 9.81 / KP_NM, rel=0.1)
     # sags when the load appears, then the velocity I term brings it back
     assert abs(c["pos_d"][late].mean() + 1.0) < 0.05
     assert abs(c["pos_d"][-1] + 1.0) < 0.7 * abs(c["pos_d"][late][0] + 1.0)
