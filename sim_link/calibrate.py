@@ -3,7 +3,7 @@ paper's metrics, so the disturbance strengths can be checked against the
 paper's PID row (exp. 1: attitude L2 6.88 deg, position 30.0 cm, velocity
 40.2 cm/s, sigma roll/pitch 5.92/4.09 deg).
 
-    python -m sim_link.calibrate [SCENARIO ...] [--duration S] [--skip S] [--seed N] [--plot FILE.png] [--json]
+    python -m sim_link.calibrate [SCENARIO ...] [--duration S] [--skip S] [--seed N] [--plot FILE.png] [--json] [--oracle]
 
 Metrics (over t >= skip, to leave out the start-up ramp), all from the truth:
 
@@ -34,16 +34,23 @@ from sim_link.scenario import load_scenario
 TICK_HZ = 250
 
 
-def fly(name: str, duration_s: float | None = None, seed: int | None = None) -> dict[str, np.ndarray]:
-    """Fly a scenario with zero offsets; return the truth columns."""
+def fly(name: str, duration_s: float | None = None, seed: int | None = None,
+        oracle: bool = False) -> dict[str, np.ndarray]:
+    """Fly a scenario with zero offsets (or, with ``oracle``, offsets that
+    cancel the true disturbance roll/pitch torque of the last tick: an upper
+    bound for what a feed-forward augmentation can remove); return the truth columns."""
     scn = load_scenario(name)
     sim = Sim(scn, seed=seed)
     dur = scn.duration_s if duration_s is None else duration_s
     h = 1.0 / scn.control_rate_hz
+    sx, sy, _ = sim.vp.torque_scale_nm
     rows = []
     for _ in range(int(round(dur / h))):
         sim.advance(h)
-        rows.append(sim.truth())
+        row = sim.truth()
+        rows.append(row)
+        if oracle:
+            sim.set_offset(-row["dist_tx"] / sx, -row["dist_ty"] / sy)
     return {k: np.array([r[k] for r in rows]) for k in rows[0]}
 
 
@@ -106,6 +113,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--plot", default=None, help="write trajectory + error plots to this PNG")
     p.add_argument("--json", action="store_true", help="one JSON line per scenario instead of a table")
+    p.add_argument("--oracle", action="store_true",
+                   help="also fly each scenario with offsets cancelling the true disturbance torque "
+                        "(how much a feed-forward augmentation could remove)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -113,19 +123,21 @@ def main(args: argparse.Namespace) -> int:
     cols = ["att_l2_deg", "sigma_roll_deg", "sigma_pitch_deg", "bias_roll_deg", "bias_pitch_deg",
             "pos_l2_cm", "vel_l2_cm_s", "radius_min_m", "radius_max_m"]
     if not args.json:
-        print(f"{'scenario':16s} {'wall_s':>6s} " + " ".join(f"{c:>15s}" for c in cols))
-    for name in args.scenarios:
+        print(f"{'scenario':20s} {'wall_s':>6s} " + " ".join(f"{c:>15s}" for c in cols))
+    runs = [(n, False) for n in args.scenarios] + ([(n, True) for n in args.scenarios] if args.oracle else [])
+    for name, oracle in runs:
         t0 = time.perf_counter()
-        c = fly(name, args.duration, args.seed)
+        c = fly(name, args.duration, args.seed, oracle=oracle)
         wall = time.perf_counter() - t0
         scn = load_scenario(name)
         center = scn.trajectory.get("center_ned", scn.trajectory.get("pos_ned", [0.0, 0.0]))[:2]
         m = metrics(c, args.skip, center)
-        results[name] = c
+        label = name + ("+oracle" if oracle else "")
+        results[label] = c
         if args.json:
-            print(json.dumps({"scenario": name, "duration_s": float(c["t_s"][-1]), **m}))
+            print(json.dumps({"scenario": name, "oracle": oracle, "duration_s": float(c["t_s"][-1]), **m}))
         else:
-            print(f"{name:16s} {wall:6.1f} " + " ".join(f"{m[k]:15.2f}" for k in cols))
+            print(f"{label:20s} {wall:6.1f} " + " ".join(f"{m[k]:15.2f}" for k in cols))
         sys.stdout.flush()
     if args.plot:
         plot(results, args.plot, args.skip)
