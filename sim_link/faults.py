@@ -20,8 +20,9 @@ each tick, in the order the faults are listed:
   are, or set to None by a fault that corrupts the frame) for direction "tx" (vehicle to peer) or "rx"
   (peer to vehicle); the fault may drop, delay (raise release_t_s), duplicate,
   reorder or corrupt them. Called every tick, even with no items, so held
-  frames are released. Random choices come from the fault's own seeded RNG:
-  same seed, same fault pattern.
+  frames are released. Random choices are keyed by (seed, fault, direction,
+  tick, frame content): same seed, same fault pattern, whatever other traffic
+  shares the link.
 - ``silent(t_s)``: nothing is sent or received (link_drop, reboot).
 - ``disarmed(t_s)``: HEARTBEAT says disarmed and offsets are ignored.
 - ``boot_epoch_s``: for reboot, the sim time at which time_boot_ms restarts at 0.
@@ -29,6 +30,7 @@ each tick, in the order the faults are listed:
 
 from __future__ import annotations
 
+import hashlib
 import math
 import random
 from typing import Any
@@ -78,7 +80,7 @@ class Fault:
                 if not isinstance(v, str):
                     raise ValueError(f"fault {self.TYPE!r}: key {k!r} must be a string, got {v!r}")
             setattr(self, k, v)
-        self.rng = random.Random(0)
+        self._key = b"sim_link.fault:0:0"
         self._check()
 
     def _default_end(self) -> float:
@@ -88,8 +90,28 @@ class Fault:
         """Validate parameters (subclasses)."""
 
     def bind_rng(self, seed: int, index: int) -> None:
-        """Give the fault its own RNG: same (seed, index) -> same pattern."""
-        self.rng = random.Random(f"sim_link.fault:{seed}:{index}:{self.TYPE}")
+        """Key the fault's random choices: same (seed, index) -> same pattern."""
+        self._key = f"sim_link.fault:{seed}:{index}:{self.TYPE}".encode()
+
+    def rng_for(self, t_s: float, direction: str, frame: bytes, occurrence: int = 0) -> random.Random:
+        """The RNG for one frame: a function of (seed, fault, direction, tick
+        time, frame content without its sequence number and CRC, occurrence
+        of the same frame in this call). So the fate of a frame never depends
+        on how many other frames (e.g. wall-clock heartbeats of a peer) came
+        before it: lockstep runs stay deterministic."""
+        h = hashlib.blake2b(self._key, digest_size=8)
+        h.update(f"{direction}:{round(t_s * 1e6)}:{occurrence}:".encode())
+        h.update(frame[:4])
+        h.update(frame[5:-2] if len(frame) > 7 else frame[4:])
+        return random.Random(int.from_bytes(h.digest(), "little"))
+
+    def _rngs(self, t_s: float, direction: str, items: list):
+        """(item, its RNG) for each item, counting repeats of identical frames."""
+        seen: dict[bytes, int] = {}
+        for it in items:
+            k = seen.get(it[1], 0)
+            seen[it[1]] = k + 1
+            yield it, self.rng_for(t_s, direction, it[1], k)
 
     def active(self, t_s: float) -> bool:
         """True inside the window ``start_s <= t_s < end_s`` [s, sim time]."""
@@ -157,7 +179,7 @@ class PacketLoss(_PacketFault):
         if not self.applies(t_s, direction):
             return items
         p = self.pct / 100.0
-        return [it for it in items if self.rng.random() >= p]
+        return [it for it, rng in self._rngs(t_s, direction, items) if rng.random() >= p]
 
 
 class Latency(_PacketFault):
@@ -177,8 +199,8 @@ class Latency(_PacketFault):
         if not self.applies(t_s, direction):
             return items
         out = []
-        for it in items:
-            d = self.delay_ms + (self.rng.uniform(0.0, self.jitter_ms) if self.jitter_ms else 0.0)
+        for it, rng in self._rngs(t_s, direction, items):
+            d = self.delay_ms + (rng.uniform(0.0, self.jitter_ms) if self.jitter_ms else 0.0)
             out.append((it[0] + d / 1000.0,) + it[1:])
         return out
 
@@ -198,9 +220,9 @@ class Duplicate(_PacketFault):
             return items
         out = []
         p = self.pct / 100.0
-        for it in items:
+        for it, rng in self._rngs(t_s, direction, items):
             out.append(it)
-            if self.rng.random() < p:
+            if rng.random() < p:
                 out.append(it)
         return out
 
@@ -228,8 +250,8 @@ class Reorder(_PacketFault):
             return items
         out = []
         p = self.pct / 100.0
-        for it in items:
-            if held is None and self.rng.random() < p:
+        for it, rng in self._rngs(t_s, direction, items):
+            if held is None and rng.random() < p:
                 held = it
                 continue
             out.append(it)
@@ -261,12 +283,12 @@ class Corrupt(_PacketFault):
             return items
         p = self.pct / 100.0
         out = []
-        for it in items:
+        for it, rng in self._rngs(t_s, direction, items):
             frame = it[1]
-            if frame and self.rng.random() < p:
+            if frame and rng.random() < p:
                 b = bytearray(frame)
                 for _ in range(self.nbytes):
-                    b[self.rng.randrange(len(b))] ^= self.rng.randrange(1, 256)
+                    b[rng.randrange(len(b))] ^= rng.randrange(1, 256)
                 # A third element (the server's tag for the frame) becomes None:
                 # the frame no longer says what it is.
                 it = (it[0], bytes(b)) + ((None,) * len(it[2:]))

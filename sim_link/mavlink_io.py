@@ -56,15 +56,25 @@ class Decoder:
         self.bad_frames = 0
         self.messages = 0
 
-    def feed(self, data: bytes) -> list[mavlink.MAVLink_message]:
-        """Good messages contained in ``data`` (plus any bytes buffered before)."""
+    def feed(self, data: bytes, datagram: bool = False) -> list[mavlink.MAVLink_message]:
+        """Good messages contained in ``data`` (plus any bytes buffered before).
+
+        ``datagram=True`` (UDP): ``data`` is self-contained; bytes left over
+        from an earlier datagram (a truncated or corrupted frame) are dropped
+        and counted first, so one bad datagram cannot swallow the next.
+        """
+        if datagram and self.mav.buf_len() > 0:
+            self.bad_frames += 1
+            self._reset()
         try:
             msgs = self.mav.parse_buffer(data)
         except Exception:  # noqa: BLE001 - a parser bug must not kill the vehicle
             self.bad_frames += 1
-            self.mav.buf = bytearray()
-            self.mav.buf_index = 0
+            self._reset()
             return []
+        if datagram and self.mav.buf_len() > 0:
+            self.bad_frames += 1  # a frame cut short inside this datagram
+            self._reset()
         if not msgs:
             return []
         good = []
@@ -75,6 +85,12 @@ class Decoder:
                 self.messages += 1
                 good.append(m)
         return good
+
+
+    def _reset(self) -> None:
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
 
 
 def msg_id(name: str) -> int:

@@ -139,7 +139,7 @@ class VehicleLink:
         self.c = {
             "ticks": 0, "offsets_rx": 0, "offsets_accepted": 0, "lockstep_waits": 0,
             "lockstep_timeouts": 0, "rx_messages": 0, "commands": 0, "timesync": 0,
-            "tx_frames": 0, "tx_lost_silent": 0, "rx_lost_silent": 0, "overruns": 0,
+            "tx_frames": 0, "tx_lost_silent": 0, "rx_errors": 0, "rx_lost_silent": 0, "overruns": 0,
         }
         self.ignored: dict[str, int] = {}
         self.last_offset = (0.0, 0.0)
@@ -270,10 +270,18 @@ class VehicleLink:
 
     # ---------------------------------------------------------------- rx
     def _on_data(self, data: bytes, peer) -> None:
+        try:
+            self._on_data_inner(data, peer)
+        except Exception as e:  # noqa: BLE001 - bad input must never stop the vehicle
+            self.c["rx_errors"] += 1
+            if self.c["rx_errors"] <= 5:
+                self.log(f"sim_link: error handling {len(data)} bytes from {peer}: {e!r}")
+
+    def _on_data_inner(self, data: bytes, peer) -> None:
         dec = self._decoders.get(peer)
         if dec is None:
             dec = self._decoders[peer] = mavlink_io.Decoder()
-        msgs = dec.feed(data)
+        msgs = dec.feed(data, datagram=self.transport.datagram)
         if not msgs:
             return
         if not self._peer_heard:
@@ -312,7 +320,7 @@ class VehicleLink:
 
     def _handle_item(self, frame: bytes, msg) -> None:
         if msg is None:  # corrupted on the way in: parse what is left
-            for m in self._scratch.feed(frame):
+            for m in self._scratch.feed(frame, datagram=True):
                 self._handle(m)
         else:
             self._handle(msg)
@@ -570,6 +578,7 @@ class VehicleLink:
             "rx_messages": self.c["rx_messages"],
             "rx_bad_frames": dec_bad,
             "rx_lost_silent": self.c["rx_lost_silent"],
+            "rx_errors": self.c["rx_errors"],
             "commands": self.c["commands"],
             "overruns": self.c["overruns"],
             "faults": [f.describe() for f in self.faults.faults],

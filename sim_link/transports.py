@@ -90,6 +90,8 @@ OnData = Callable[[bytes, object], None]
 class Transport:
     """Base: stats and the callback; subclasses implement the I/O."""
 
+    datagram = False  # True: each received chunk is self-contained (UDP)
+
     def __init__(self, ep: Endpoint, on_data: OnData) -> None:
         self.ep = ep
         self.on_data = on_data
@@ -143,6 +145,8 @@ class _UdpProtocol(asyncio.DatagramProtocol):
 
 class UdpTransport(Transport):
     """udpin (listen, reply to recent peers) or udpout (send to one address)."""
+
+    datagram = True  # each received chunk holds whole frames
 
     def __init__(self, ep: Endpoint, on_data: OnData) -> None:
         super().__init__(ep, on_data)

@@ -161,6 +161,10 @@ class MavPeer:
             return None
         self.datagrams += 1
         out = []
+        if self.rx.buf_len():  # a datagram holds whole frames: drop leftovers of a broken one
+            self.bad_frames += 1
+            self.rx.buf, self.rx.buf_index = bytearray(), 0
+            self.rx.expected_length = mavlink.HEADER_LEN_V1 + 2
         for m in self.rx.parse_buffer(data) or []:
             if m.get_type() == "BAD_DATA":
                 self.bad_frames += 1

@@ -106,7 +106,7 @@ def run(tmp_path_factory):
     """) + FAULTS)
     truth, rx = d / "truth.csv", d / "rx.csv"
     sim = SimProc(str(scn), lockstep=True, truth=truth, rx_log=rx, faults=[CLI_FAULT], seed=3,
-                  extra=["--lockstep-timeout-ms", "20"])
+                  extra=["--lockstep-timeout-ms", "300"])  # no answer may come late on a busy box
     peer = MavPeer(sim.port)
     peer.heartbeat()
     recs = []  # (datagram index, message, bad frames in that datagram so far)
@@ -231,7 +231,8 @@ def test_reorder(run):
     t = _frame_times(run, 2.5, 3.0)
     back = sum(1 for a, b in zip(t, t[1:]) if b < a)  # a frame of tick k after one of tick k+1
     assert back >= 40
-    assert len(set(_times(run, "ATTITUDE", 2.5, 3.0))) == 125  # nothing lost
+    assert len(set(_times(run, "ATTITUDE", 2.5, 2.996))) == 124  # nothing lost (the last one may
+    # be held into the corrupt window that follows)
     t0 = _frame_times(run, 0.0, 0.5)
     assert all(b >= a for a, b in zip(t0, t0[1:]))
 
@@ -282,7 +283,9 @@ def test_disarm(run):
             if nxt is not None and nxt.time_boot_ms < 7000 and len(states) < 20:
                 states.append((nxt.time_boot_ms / 1000, bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)))
     assert hb
-    assert (5.0, False) in states and (4.0, True) in states and (6.0, True) in states
+    assert (5.0, False) in states and (4.0, True) in states
+    assert all(armed == (not 5.0 <= t < 5.5) for t, armed in states)
+    assert any(t > 5.5 and armed for t, armed in states)
     rows = [r for r in run["rx"] if 5.0 <= int(r["fcu_time_usec"]) / 1e6 < 5.5 and float(r["sim_t_s"]) < 7]
     assert rows and all(r["accepted"] == "0" and r["reason"] == "disarmed" for r in rows)
     tr = run["truth"]

@@ -125,3 +125,28 @@ def test_set_message_interval_and_commands(sim_factory):
     peer.close()
     s = sim.stop()
     assert s["commands"] == 6  # the one for system 7 is not counted
+
+
+def test_garbage_and_hostile_input_do_not_stop_the_vehicle(sim_factory):
+    import random
+
+    sim = sim_factory("hover", duration=30)
+    peer = MavPeer(sim.port)
+    rng = random.Random(1)
+    for _ in range(200):
+        peer.sock.sendto(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300))), peer.dest)
+    # a valid frame with a broken CRC, a truncated frame, an offset full of NaN, a huge one
+    good = peer.mav.set_actuator_control_target_encode(0, 0, 1, 1, [0.1] * 8).pack(peer.mav)
+    peer.sock.sendto(good[:-1] + bytes([good[-1] ^ 0xFF]), peer.dest)
+    peer.sock.sendto(good[:10], peer.dest)
+    peer.send(peer.mav.set_actuator_control_target_encode(0, 0, 1, 1, [float("nan")] * 8))
+    peer.send(peer.mav.set_actuator_control_target_encode(0, 0, 1, 1, [1e30] * 8))
+    peer.send(peer.mav.set_actuator_control_target_encode(0, 5, 1, 1, [0.1] * 8))  # other group
+    peer.heartbeat()
+    peer.wait_for("ATTITUDE")
+    assert len(_collect(peer, 50)) > 50  # still streaming
+    peer.close()
+    s = sim.stop()
+    assert s["rx_bad_frames"] >= 2 and s["rx_errors"] == 0
+    assert s["offsets_ignored"].get("non_finite") == 1 and s["offsets_ignored"].get("group") == 1
+    assert s["offsets_accepted"] == 1  # the huge one: accepted, then clamped by the autopilot
