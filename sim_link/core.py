@@ -97,6 +97,7 @@ class Sim:
         self._coupled_dists = [(s, d) for s, d in self.dists if d.coupled]
         self._sensor_dists = [(s, d) for s, d in self.dists if d.sensor]
         self._step_dists = [(s, d) for s, d in self.dists if not (d.coupled or d.sensor)]
+        self._every_step = any(d.per_step for _, d in self._step_dists)
         sp0 = self.traj.update(0.0)
         init = scn.initial
         self.phys.reset(
@@ -230,8 +231,10 @@ class Sim:
     def _update_disturbances(self, t: float, sensor_tick: bool) -> None:
         """Evaluate active disturbances at the current state (held over the next step).
 
-        Force/torque disturbances every physics step; sensor ones at control
-        ticks; coupled ones (integrated inside the physics) only switch on/off.
+        Force/torque disturbances every physics step (``per_step``) or every
+        control tick (fan, walls: held in between; their windows then open at
+        the first tick or step at/after start_s); sensor ones at control ticks;
+        coupled ones (integrated inside the physics) only switch on/off.
         """
         outs = self._dist_out
         st = self.state
@@ -250,13 +253,22 @@ class Sim:
                 else:
                     outs.pop(spec.label, None)
                     self._att_noise = self._gyro_noise = (0.0, 0.0, 0.0)
+        if not (sensor_tick or self._every_step):
+            return  # only tick-rate disturbances: their forces are held
         fn = fe = fd = tx = ty = tz = 0.0
         ms = None
         for spec, inst in self._step_dists:
             if not (spec.start_s <= t < spec.end_s):
                 outs.pop(spec.label, None)
                 continue
-            o = inst.update(t, st)
+            if inst.per_step:
+                o = inst.update(t, st)
+            elif sensor_tick or spec.label not in outs:
+                st.dt = self.tick_s  # tick-rate disturbance: the period its update covers
+                o = inst.update(t, st)
+                st.dt = self.dt
+            else:
+                o = outs[spec.label]  # held between ticks
             outs[spec.label] = o
             f, tq = o["force_ned"], o["torque_body"]
             fn += f[0]; fe += f[1]; fd += f[2]

@@ -16,7 +16,11 @@ Forces are held constant over the 1 ms physics step (zero-order hold), except
 for ``coupled`` disturbances (the bottle), whose own state is integrated inside
 the vehicle's RK4 (sim_link.physics.Coupled); their update() only reports.
 Disturbances with ``sensor = True`` are updated once per control tick
-(``st.dt`` is then the control period).
+(``st.dt`` is then the control period), and so are those with
+``per_step = False`` (the fan and the walls: aerodynamic fields whose
+turbulence time scales, 0.1-0.3 s, are far slower than the 4 ms tick, and
+across which the vehicle moves a few mm per tick); their force is held over
+the tick.
 
 All randomness comes from the generator given to the constructor, so a seed
 gives bit-identical runs. Gaussian draws are taken in blocks (numpy's
@@ -134,6 +138,7 @@ class Disturbance:
     PARAMS: dict = {}
     coupled = False
     sensor = False
+    per_step = True
 
     def __init__(self, params: dict, vehicle: VehicleParams, rng: np.random.Generator) -> None:
         self.prm = params
@@ -165,10 +170,11 @@ class Fan(Disturbance):
         "outlet_radius_m": 0.457,
         "core_length_m": 1.5,
         "spread": 0.12,
-        "turbulence_intensity": 0.15,
+        "turbulence_intensity": 0.25,
         "turbulence_time_s": 0.3,
         "cp_offset_body_m": [0.0, 0.0, -0.06],
     }
+    per_step = False
 
     def __init__(self, params, vehicle, rng):
         super().__init__(params, vehicle, rng)
@@ -355,6 +361,7 @@ class Walls(Disturbance):
         "turbulence": 0.6,
         "turbulence_time_s": 0.1,
     }
+    per_step = False
 
     def __init__(self, params, vehicle, rng):
         super().__init__(params, vehicle, rng)

@@ -42,7 +42,8 @@ def test_fan_jet_profile():
 
 
 def test_fan_blows_the_vehicle_and_tilts_it_into_the_wind():
-    fan = {"type": "fan", "outlet_ned": [1.0, 0.0, -1.0], "direction_ned": [-1.0, 0.0, 0.0], "start_s": 1.0}
+    fan = {"type": "fan", "outlet_ned": [1.0, 0.0, -1.0], "direction_ned": [-1.0, 0.0, 0.0], "start_s": 1.0,
+           "turbulence_intensity": 0.15}
     c = _run({"disturbance": [fan]}, 5.0)
     before, after = c["t_s"] < 1.0, c["t_s"] > 3.0
     assert c["fan_on"][before].max() == 0 and c["fan_on"][after].min() == 1
