@@ -174,6 +174,8 @@ SCHEMA: tuple[Key, ...] = (
     K("control", "socket_path", str, "", "",
       "Control socket; empty = $RUNTIME_DIRECTORY, /run/dnacd, $XDG_RUNTIME_DIR or /tmp/dnacd-<uid> (see dnacd.paths)."),
     K("control", "socket_mode", str, "0660", "", "Permissions of the control socket.", check=_check_mode),
+    K("control", "allow_debug", bool, False, "",
+      "Accept the debug_stall command (blocks the event loop on purpose, to test the systemd watchdog); never in flight."),
     # -- log ----------------------------------------------------------------
     K("log", "level", str, "info", "", "Log level on stderr/journal.", choices=("debug", "info", "warning", "error", "critical")),
 )

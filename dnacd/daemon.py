@@ -154,6 +154,8 @@ class Daemon:
         self._tel_on = False
         self._last_u = np.zeros(2)
         self._exit_code = 0
+        # Last cuts (bounded): reason, FCU time, detection and first-zero wall times.
+        self.cut_log: list[dict] = []
 
     # -- public API ----------------------------------------------------------------
     async def run(self) -> int:
@@ -219,13 +221,14 @@ class Daemon:
             "state": self.phase,
             "uptime_s": round(now - self._started_mono, 3),
             "controller": ctrl.name if ctrl is not None else self.cfg.controller.name,
-            "watchdog": self.wd.status(),
+            "watchdog": dict(self.wd.status(), history=list(self.cut_log)),
             "link": link,
             "loop": {"steps": self.steps,
                      "latency_us": {"p50": round(p50, 1), "p99": round(p99, 1),
                                     "max": round(self._lat_max_ns / 1000.0, 1)},
                      "overruns": self.overruns},
             "trainer": {"cycles": int(health.get("trainer_cycles", snap.get("trainer_cycles", 0)) or 0),
+                        "pid": getattr(getattr(ctrl, "trainer", None), "pid", None),
                         "last_loss": _num_or_none(snap.get("last_loss")),
                         "alive": bool(health.get("trainer_alive", True)),
                         "busy_s": _num_or_none(health.get("trainer_busy_s"))},
@@ -411,10 +414,16 @@ class Daemon:
         t = self.vstate.t_us
         if wd.state == CUT and was != CUT:
             reason = edges[0]
-            log.warning("augmentation CUT: %s (active: %s)", reason, ", ".join(sorted(wd.active)))
-            self._statustext(f"dnacd cut: {reason}")
+            detected = time.time()
             self._zero_left = self._zero_n
-            self._send_offset(t or 0, 0.0, 0.0, zero=True)
+            self._send_offset(t or 0, 0.0, 0.0, zero=True)  # first: before any logging
+            sent = time.time()
+            log.warning("augmentation CUT: %s at FCU %s us (active: %s)", reason, t,
+                        ", ".join(sorted(wd.active)))
+            self._statustext(f"dnacd cut: {reason}")
+            self.cut_log.append({"reason": reason, "t_fcu_us": t, "detected_unix_s": detected,
+                                 "zero_sent_unix_s": sent})
+            del self.cut_log[:-32]
             if self._tel_on:
                 self.telemetry.event(t or 0, "warning", f"cut: {reason}")
             edges = edges[1:]
