@@ -151,6 +151,8 @@ class VehicleLink:
             "SL_LOCKSTEP": 1.0 if opts.lockstep else 0.0,
             "SL_RATE_HZ": rate,
         }
+        self._sample_tick = -1
+        self._sample_cache = None
         self._truth = None
         self._rxlog = None
         self._rxlog_f = None
@@ -263,7 +265,7 @@ class VehicleLink:
             nd = self._next_due[name] + iv
             self._next_due[name] = nd if nd > self.t_us else self.t_us + iv
             if s is None and name not in ("HEARTBEAT", "SYS_STATUS"):
-                s = self.sim.sample()
+                s = self._sample()
             due.append(self._stream_msg(name, s))
         if due:
             self._emit(due)
@@ -412,7 +414,7 @@ class VehicleLink:
             if name is None:
                 result = mavlink.MAV_RESULT_DENIED
             else:
-                extra.append(self._autopilot_version() if name == "AUTOPILOT_VERSION" else self._stream_msg(name, self.sim.sample()))
+                extra.append(self._autopilot_version() if name == "AUTOPILOT_VERSION" else self._stream_msg(name, self._sample()))
                 result = mavlink.MAV_RESULT_ACCEPTED
         elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             extra.append(self._autopilot_version())
@@ -460,8 +462,15 @@ class VehicleLink:
             self.sim.set_armed(False if dis else self._armed_initially)
             self.log(f"sim_link: t={self.t_s:.3f}s {'disarmed' if dis else 're-armed'}")
 
+    def _sample(self):
+        """The sim's sample of the current tick (taken once per tick)."""
+        if self._sample_tick != self.tick:
+            self._sample_cache = self.sim.sample()
+            self._sample_tick = self.tick
+        return self._sample_cache
+
     def _truth_row(self) -> None:
-        s = self.sim.sample()
+        s = self._sample()
         rt, pt, _ = _euler_from_quat(*[float(v) for v in _get(s, "q_target")])
         self._err2_sum += (_get(s, "roll") - rt) ** 2 + (_get(s, "pitch") - pt) ** 2
         if self._truth is None:
