@@ -48,11 +48,12 @@ def _paired(series, truth: dict, col: str):
 
 def test_rrd_of_a_real_run_matches_sim_link_truth(run_pair, tmp_path):
     rrd = tmp_path / "run.rrd"
-    # The sim runs 10 s of FCU time from start; the daemon needs a few s to come up.
-    sim, d = run_pair("exp1_circle", 10.0, {"mode": "save", "path": str(rrd), "rate_hz": 30})
-    sim.wait(60)
-    st = d.wait_status(lambda s: s.get("loop", {}).get("steps", 0) > 0, timeout=10)
-    steps = st["loop"]["steps"]
+    # The daemon needs a few s to come up (torch import); stop the sim once it flew 6 s.
+    sim, d = run_pair("exp1_circle", 120.0, {"mode": "save", "path": str(rrd), "rate_hz": 30})
+    d.wait_status(lambda s: s.get("loop", {}).get("steps", 0) >= 1500, timeout=90)
+    sim.stop()  # SIGTERM: truth file complete, no more ATTITUDE, so the step count is final
+    time.sleep(0.5)
+    steps = d.wait_status(lambda s: True)["loop"]["steps"]
     assert d.stop() == 0
     truth = _truth_by_fcu_us(tmp_path / "truth.csv")
     rec = read_rrd(str(rrd))
@@ -133,7 +134,7 @@ def test_daemon_serves_the_dashboard_on_loopback_to_a_browser(run_pair, tmp_path
     grpc_port, web_port = free_tcp_port(), free_tcp_port()
     sim, d = run_pair("exp1_circle", 60.0, {"mode": "serve", "bind": "127.0.0.1", "grpc_port": grpc_port,
                                             "web_port": web_port, "rate_hz": 30})
-    st = d.wait_status(lambda s: s.get("telemetry", {}).get("sent_rows", 0) > 500, timeout=40)
+    st = d.wait_status(lambda s: s.get("telemetry", {}).get("sent_rows", 0) > 500, timeout=90)
     web = st["telemetry"]["urls"]["web"]
     assert web.startswith(f"http://127.0.0.1:{web_port}/")
 
