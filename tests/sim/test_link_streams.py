@@ -150,3 +150,19 @@ def test_garbage_and_hostile_input_do_not_stop_the_vehicle(sim_factory):
     assert s["rx_bad_frames"] >= 2 and s["rx_errors"] == 0
     assert s["offsets_ignored"].get("non_finite") == 1 and s["offsets_ignored"].get("group") == 1
     assert s["offsets_accepted"] == 1  # the huge one: accepted, then clamped by the autopilot
+
+
+def test_udpin_replies_to_every_recent_peer(sim_factory):
+    sim = sim_factory("hover", duration=30)
+    a, b = MavPeer(sim.port), MavPeer(sim.port)
+    a.heartbeat()
+    a.wait_for("ATTITUDE")
+    assert b.recv(0.3) is None  # b has not spoken: it gets nothing
+    b.heartbeat()
+    b.wait_for("ATTITUDE")
+    ta = a.wait_for("ATTITUDE").time_boot_ms
+    tb = b.wait_for("ATTITUDE").time_boot_ms
+    assert abs(ta - tb) < 2000  # both served at once
+    a.close()
+    b.close()
+    sim.stop()
