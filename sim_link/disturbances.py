@@ -214,7 +214,7 @@ class Fan(Disturbance):
         # Drag on the relative air velocity minus the still-air drag the physics already applies.
         f = (k0 * (abs(a) * a - abs(v0) * v0), k1 * (abs(b) * b - abs(v1) * v1), k2 * (abs(c) * c - abs(v2) * v2))
         return {"force_ned": f, "torque_body": _cross(self.cp, _rt_mul(st.R, f)),
-                "info": {"wind_mps": math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)}}
+                "info": {"wind_mps": math.sqrt(w0 * w0 + w1 * w1 + w2 * w2), "mean_mps": u}}
 
 
 class Bottle(Disturbance):

@@ -43,23 +43,28 @@ def test_fan_jet_profile():
 
 def test_fan_blows_the_vehicle_and_tilts_it_into_the_wind():
     fan = {"type": "fan", "outlet_ned": [1.0, 0.0, -1.0], "direction_ned": [-1.0, 0.0, 0.0], "start_s": 1.0,
-           "turbulence_intensity": 0.15}
+           "turbulence_intensity": 0.0}
     c = _run({"disturbance": [fan]}, 5.0)
     before, after = c["t_s"] < 1.0, c["t_s"] > 3.0
     assert c["fan_on"][before].max() == 0 and c["fan_on"][after].min() == 1
     assert np.all(c["fan_fn"][before] == 0.0)
-    assert c["fan_wind_mps"][after].mean() == pytest.approx(8.0, rel=0.1)
-    assert np.std(c["fan_wind_mps"][after]) > 0.3  # turbulence
-    # ~0.5 rho CdA v^2 = 0.5 * 1.225 * 0.05 * 64 = 2 N southward
-    assert c["fan_fn"][after].mean() == pytest.approx(-1.96, rel=0.25)
-    assert c["fan_ty"][after].mean() != 0.0  # moment from the centre of pressure
+    assert c["fan_mean_mps"][after].mean() == pytest.approx(8.0, rel=0.02)  # in the jet's core
+    # 0.5 rho CdA v^2 = 0.5 * 1.225 * 0.05 * 64 = 1.96 N southward (the vehicle is nearly still)
+    assert c["fan_fn"][after].mean() == pytest.approx(-1.96, rel=0.05)
+    # moment from the centre of pressure 6 cm above the CoM: r x F = (0,0,-0.06) x (-1.96,0,0)
+    assert c["fan_ty"][after].mean() == pytest.approx(0.06 * 1.96, rel=0.1)
     # the autopilot tilts north (nose down: negative pitch) to hold position
     assert c["pitch_target"][after].mean() < -math.radians(4)
     assert np.abs(c["pos_n"][after]).max() < 0.4  # blown south by the step, then recovering
     assert abs(c["pos_n"][-1]) < 0.5 * abs(c["pos_n"][after][0])
     # the CoP moment leaves a pitch attitude-error bias (the PID has no attitude I term)
     _, ep = _att_err(c, after)
-    assert abs(ep.mean()) > math.radians(0.3)
+    assert ep.mean() == pytest.approx(-0.06 * 1.96 / KP_NM, rel=0.25)
+    # with turbulence the wind fluctuates around the same mean
+    t = _run({"disturbance": [{**fan, "turbulence_intensity": 0.15}]}, 5.0)
+    gust = t["fan_wind_mps"][after] - t["fan_mean_mps"][after]
+    assert 0.3 < np.std(gust) < 3.0
+    assert np.std(t["fan_fn"][after]) > 5 * np.std(c["fan_fn"][after])
 
 
 def test_bottle_hangs_pulls_and_biases_roll_and_pitch():
