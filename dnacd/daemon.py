@@ -41,6 +41,7 @@ MSG_LOCAL_POSITION_NED = mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 
 _LAT_RING = 4096  # steps kept for the latency percentiles (power of two)
 _ZEROS8 = [0.0] * 8
+_TRAIN_WINDOWS = 64  # training-cycle windows kept for status
 
 
 class _StreamRequests:
@@ -154,6 +155,11 @@ class Daemon:
         self._tel_on = False
         self._last_u = np.zeros(2)
         self._exit_code = 0
+        # FCU-time windows [t_start_us, t_end_us|None] of the last training cycles
+        # (buffer handed to the trainer -> new weights applied), for status and
+        # for benchmarks that split step latency into during/outside training.
+        self._train_windows: list[list] = []
+        self._train_busy = False
         # Last cuts (bounded): reason, FCU time, detection and first-zero wall times.
         self.cut_log: list[dict] = []
 
@@ -231,7 +237,8 @@ class Daemon:
                         "pid": getattr(getattr(ctrl, "trainer", None), "pid", None),
                         "last_loss": _num_or_none(snap.get("last_loss")),
                         "alive": bool(health.get("trainer_alive", True)),
-                        "busy_s": _num_or_none(health.get("trainer_busy_s"))},
+                        "busy_s": _num_or_none(health.get("trainer_busy_s")),
+                        "windows_fcu_us": [list(w) for w in self._train_windows]},
             "vehicle": {"armed": self._ap_armed, "t_fcu_us": vs.t_us, "reboots": vs.reboots,
                         "out_of_order": vs.out_of_order, "invalid_attitude": vs.invalid_attitude,
                         "invalid_target": vs.invalid_target, "invalid_torque": vs.invalid_torque,
@@ -529,6 +536,15 @@ class Daemon:
         if wd.authority > 0.0:
             u = ctrl.update(t_us, vs.x, vs.x_dot, vs.x_d, vs.x_d_dot, vs.u_total)
             wd.output(t_us, u[0], u[1], self.authority_limit, ctrl.fault)
+            tr = getattr(ctrl, "trainer", None)
+            busy = tr is not None and tr.pending is not None
+            if busy is not self._train_busy:  # a training cycle started or ended at this step
+                self._train_busy = busy
+                if busy:
+                    self._train_windows.append([t_us, None])
+                    del self._train_windows[:-_TRAIN_WINDOWS]
+                elif self._train_windows:
+                    self._train_windows[-1][1] = t_us
             self._decide(now)
         else:
             wd.not_running()
