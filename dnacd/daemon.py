@@ -168,7 +168,7 @@ class Daemon:
         """Run until request_stop(); returns the exit code (0 after a graceful stop)."""
         self._wake = asyncio.Event()
         try:
-            self._build_controller()
+            self.prepare()
         except ConfigError as e:
             log.error("invalid configuration: %s", e)
             return 1
@@ -274,6 +274,13 @@ class Daemon:
         self._stop = True
         if self._wake is not None:
             self._wake.set()
+
+    def prepare(self) -> None:
+        """Build the controller now (blocking: a trainer worker may take seconds
+        to import torch); run() calls it if nobody did. Raises ConfigError for
+        a bad [controller.<name>] table. Nothing is sent before run()."""
+        if self.controller is None:
+            self._build_controller()
 
     # -- start/stop ------------------------------------------------------------------
     def _build_controller(self) -> None:

@@ -114,18 +114,23 @@ class SerialTransport:
         self._schedule_retry()
 
     def _on_readable(self) -> None:
-        t_ns = time.perf_counter_ns()
-        try:
-            data = os.read(self.fd, 4096)
-        except BlockingIOError:
-            return
-        except OSError as e:
-            self._lost(errno.errorcode.get(e.errno, str(e.errno)))
-            return
-        if not data:
-            self._lost("EOF")
-            return
-        self.on_data(data, t_ns)
+        # Drain what is buffered (bounded), like the UDP transport: a backlog is
+        # handled before the staleness timer runs.
+        for _ in range(64):
+            if self.fd is None:
+                return
+            t_ns = time.perf_counter_ns()
+            try:
+                data = os.read(self.fd, 4096)
+            except BlockingIOError:
+                return
+            except OSError as e:
+                self._lost(errno.errorcode.get(e.errno, str(e.errno)))
+                return
+            if not data:
+                self._lost("EOF")
+                return
+            self.on_data(data, t_ns)
 
     def send(self, data: bytes) -> None:
         fd = self.fd

@@ -1,18 +1,23 @@
-"""UDP transport on asyncio's DatagramProtocol.
+"""UDP transport: a non-blocking socket read with loop.add_reader.
 
 ``udpout``: a connected socket to HOST:PORT from an ephemeral port.
 ``udpin``: listen on HOST:PORT (0 = any free port) and send to every peer
 heard within ``peer_timeout_s`` (monotonic clock).
 
-Incoming datagrams go straight to ``on_data(data, t_ns)`` inside the protocol
-callback (t_ns = perf_counter_ns at arrival), so a reply can go out without a
-queue hop.
+Why not asyncio's DatagramProtocol: it reads one datagram per loop
+iteration, so after a stall of our own process the control task's staleness
+check could run while fresh ATTITUDEs still sit in the socket buffer (a false
+"attitude_stale" cut). Here each readiness callback drains the socket, and
+asyncio runs I/O callbacks before due timers, so the backlog is always seen
+first. Incoming datagrams go straight to ``on_data(data, t_ns)``
+(t_ns = perf_counter_ns at read), so a reply goes out without a queue hop.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import socket
 import time
 from typing import Callable
 
@@ -20,79 +25,95 @@ from .endpoint import Endpoint
 
 log = logging.getLogger("dnacd.link")
 
+_MAX_DRAIN = 256  # datagrams per callback, so one flood cannot starve the loop
 
-class UdpTransport(asyncio.DatagramProtocol):
-    """One UDP endpoint; ``send`` never blocks (the OS drops on a full buffer)."""
+
+class UdpTransport:
+    """One UDP endpoint; ``send`` never blocks (a full buffer drops and counts)."""
 
     def __init__(self, endpoint: Endpoint, on_data: Callable[[bytes, int], None], *,
-                 peer_timeout_s: float = 5.0, on_error: Callable[[Exception], None] | None = None) -> None:
+                 peer_timeout_s: float = 5.0) -> None:
         self.endpoint = endpoint
         self.on_data = on_data
-        self.on_error = on_error
         self.peer_timeout_s = peer_timeout_s
-        self.transport: asyncio.DatagramTransport | None = None
+        self.sock: socket.socket | None = None
         self.peers: dict[tuple, float] = {}
         self.bound = ""
         self.send_errors = 0
+        self.recv_errors = 0
         self.up = False
+        self._loop: asyncio.AbstractEventLoop | None = None
 
     async def open(self) -> str:
-        """Open the socket; return the bound endpoint string."""
-        loop = asyncio.get_running_loop()
+        """Open the socket; return the bound endpoint string. Raises OSError."""
+        self._loop = asyncio.get_running_loop()
         ep = self.endpoint
-        if ep.kind == "udpout":
-            await loop.create_datagram_endpoint(lambda: self, remote_addr=(ep.host, ep.port))
-        else:
-            await loop.create_datagram_endpoint(lambda: self, local_addr=(ep.host, ep.port))
-        host, port = self.transport.get_extra_info("sockname")[:2]
-        self.bound = f"{ep.kind}:{host}:{port}" if ep.kind == "udpin" else f"udpout:{ep.host}:{ep.port}"
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.setblocking(False)
+            if ep.kind == "udpout":
+                s.connect((ep.host, ep.port))
+            else:
+                s.bind((ep.host, ep.port))
+        except OSError:
+            s.close()
+            raise
+        self.sock = s
+        host, port = s.getsockname()[:2]
+        self.bound = f"udpin:{host}:{port}" if ep.kind == "udpin" else f"udpout:{ep.host}:{ep.port}"
+        self._loop.add_reader(s.fileno(), self._on_readable)
         self.up = True
         return self.bound
 
-    # -- asyncio callbacks ----------------------------------------------------
-    def connection_made(self, transport) -> None:
-        self.transport = transport
+    def _on_readable(self) -> None:
+        s = self.sock
+        udpin = self.endpoint.kind == "udpin"
+        for _ in range(_MAX_DRAIN):
+            try:
+                data, addr = s.recvfrom(65536)
+            except BlockingIOError:
+                return
+            except OSError:
+                # udpout: ICMP port unreachable while the vehicle is not up yet.
+                self.recv_errors += 1
+                return
+            t_ns = time.perf_counter_ns()
+            if udpin:
+                self.peers[addr] = time.monotonic()
+            self.on_data(data, t_ns)
 
-    def datagram_received(self, data: bytes, addr) -> None:
-        t_ns = time.perf_counter_ns()
-        if self.endpoint.kind == "udpin":
-            self.peers[addr] = time.monotonic()
-        self.on_data(data, t_ns)
-
-    def error_received(self, exc: Exception) -> None:
-        # ICMP port unreachable on udpout while the vehicle is not up yet: harmless.
-        self.send_errors += 1
-        if self.on_error is not None:
-            self.on_error(exc)
-
-    def connection_lost(self, exc) -> None:
-        self.up = False
-
-    # -- API ----------------------------------------------------------------
     def send(self, data: bytes) -> None:
-        tr = self.transport
-        if tr is None or tr.is_closing():
+        s = self.sock
+        if s is None:
             self.send_errors += 1
             return
-        if self.endpoint.kind == "udpout":
-            tr.sendto(data)
-            return
-        now = time.monotonic()
-        stale = None
-        for addr, seen in self.peers.items():
-            if now - seen <= self.peer_timeout_s:
-                tr.sendto(data, addr)
-            else:
-                stale = stale or []
-                stale.append(addr)
-        if stale:
-            for addr in stale:
-                del self.peers[addr]
+        try:
+            if self.endpoint.kind == "udpout":
+                s.send(data)
+                return
+            now = time.monotonic()
+            stale = None
+            for addr, seen in self.peers.items():
+                if now - seen <= self.peer_timeout_s:
+                    s.sendto(data, addr)
+                else:
+                    stale = stale or []
+                    stale.append(addr)
+            if stale:
+                for addr in stale:
+                    del self.peers[addr]
+        except OSError:  # full buffer or ICMP refused: the frame is lost, as on a radio
+            self.send_errors += 1
 
     def check(self) -> None:
         """Periodic health check (nothing to do for UDP)."""
 
     def close(self) -> None:
-        if self.transport is not None:
-            self.transport.close()
+        if self.sock is not None:
+            try:
+                self._loop.remove_reader(self.sock.fileno())
+            except Exception:
+                pass
+            self.sock.close()
+            self.sock = None
         self.up = False
