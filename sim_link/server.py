@@ -583,6 +583,7 @@ class VehicleLink:
             "att_rms_deg": round(math.degrees(math.sqrt(self._err2_sum / ticks)), 4) if ticks else None,
             "tx_frames": self.c["tx_frames"],
             "tx_dropped_transport": self.transport.stats["tx_dropped"],
+            "transport": dict(self.transport.stats),
             "tx_lost_silent": self.c["tx_lost_silent"],
             "rx_messages": self.c["rx_messages"],
             "rx_bad_frames": dec_bad,

@@ -206,13 +206,25 @@ class UdpTransport(Transport):
 
 
 class SerialTransport(Transport):
-    """A tty opened raw (8N1, no flow control), read with loop.add_reader."""
+    """A tty opened raw (8N1, no flow control), read with loop.add_reader.
+
+    If the line goes away (EIO/EOF: the pty's other end or a USB adapter
+    vanished), the fd is closed and the device path is reopened every
+    ``REOPEN_S`` until it is back (counted in ``stats["reopens"]``), like a
+    cable unplugged and plugged in again.
+    """
+
+    REOPEN_S = 0.5  # [s, wall] between attempts to reopen a lost device
 
     def __init__(self, ep: Endpoint, on_data: OnData) -> None:
         super().__init__(ep, on_data)
         self._fd: int | None = None
+        self._closed = False
+        self._retry: asyncio.TimerHandle | None = None
+        self.stats["reopens"] = 0
+        self.stats["lost"] = 0
 
-    async def open(self) -> None:
+    def _open_fd(self) -> int:
         try:
             fd = os.open(self.ep.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         except OSError as e:
@@ -233,21 +245,55 @@ class SerialTransport(Transport):
         except termios.error as e:
             os.close(fd)
             raise OSError(f"serial device {self.ep.device!r}: cannot set raw mode: {e}") from None
-        self._fd = fd
-        asyncio.get_running_loop().add_reader(fd, self._readable)
+        return fd
+
+    async def open(self) -> None:
+        self._fd = self._open_fd()
+        asyncio.get_running_loop().add_reader(self._fd, self._readable)
 
     def _readable(self) -> None:
         try:
             data = os.read(self._fd, 65536)
         except BlockingIOError:
             return
-        except OSError as e:
-            # EIO: the other end of a pty closed; keep the fd, it may come back.
-            if e.errno != errno.EIO:
-                raise
+        except OSError:
+            self._lost()
             return
-        if data:
-            self._rx(data, "serial")
+        if not data:
+            self._lost()
+            return
+        self._rx(data, "serial")
+
+    def _lost(self) -> None:
+        """The line is gone: close it and try to reopen the path later."""
+        self.stats["lost"] += 1
+        self._drop_fd()
+        if not self._closed:
+            self._retry = asyncio.get_running_loop().call_later(self.REOPEN_S, self._reopen)
+
+    def _reopen(self) -> None:
+        self._retry = None
+        if self._closed:
+            return
+        try:
+            self._fd = self._open_fd()
+        except OSError:
+            self._retry = asyncio.get_running_loop().call_later(self.REOPEN_S, self._reopen)
+            return
+        self.stats["reopens"] += 1
+        asyncio.get_running_loop().add_reader(self._fd, self._readable)
+
+    def _drop_fd(self) -> None:
+        if self._fd is not None:
+            try:
+                asyncio.get_running_loop().remove_reader(self._fd)
+            except RuntimeError:
+                pass
+            try:
+                os.close(self._fd)
+            except OSError:
+                pass
+            self._fd = None
 
     def has_peer(self) -> bool:
         return self._fd is not None
@@ -258,9 +304,13 @@ class SerialTransport(Transport):
             return
         try:
             n = os.write(self._fd, frame)
-        except (BlockingIOError, OSError):
+        except BlockingIOError:
             # Nobody draining the line: the frame is lost, as on a real UART.
             self.stats["tx_dropped"] += 1
+            return
+        except OSError:
+            self.stats["tx_dropped"] += 1
+            self._lost()
             return
         if n < len(frame):
             self.stats["tx_dropped"] += 1  # partial frame: the peer's parser resyncs
@@ -268,13 +318,11 @@ class SerialTransport(Transport):
         self.stats["tx_bytes"] += n
 
     def close(self) -> None:
-        if self._fd is not None:
-            try:
-                asyncio.get_running_loop().remove_reader(self._fd)
-            except RuntimeError:
-                pass
-            os.close(self._fd)
-            self._fd = None
+        self._closed = True
+        if self._retry is not None:
+            self._retry.cancel()
+            self._retry = None
+        self._drop_fd()
 
 
 def make_transport(endpoint: str | Endpoint, on_data: OnData) -> Transport:

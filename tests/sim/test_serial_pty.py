@@ -32,3 +32,51 @@ def test_bad_serial_device_is_a_clear_error(sim_factory):
     p = subprocess.run([sys.executable, "-m", "sim_link", "--scenario", "hover", "--link",
                         "serial:/dev/ttyS0:12345"], capture_output=True, text=True, timeout=30)
     assert p.returncode == 2 and "baud 12345" in p.stderr
+
+
+def test_cable_unplugged_and_replugged(sim_factory, tmp_path):
+    """The pty pair goes away and comes back under the same (symlinked) name:
+    sim_link reopens the device and the peer hears it again."""
+    import os
+    import subprocess
+    import time
+
+    link = tmp_path / "tty_vehicle"
+    peer_path = tmp_path / "tty_companion"
+
+    def plug():
+        p = subprocess.Popen(["socat", f"pty,raw,echo=0,link={link}", f"pty,raw,echo=0,link={peer_path}"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        end = time.monotonic() + 5
+        while not (link.exists() and peer_path.exists()) and time.monotonic() < end:
+            time.sleep(0.02)
+        return p
+
+    def heard(timeout=3.0):
+        fd = os.open(peer_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        try:
+            end = time.monotonic() + timeout
+            got = b""
+            while time.monotonic() < end and len(got) < 200:
+                try:
+                    got += os.read(fd, 4096)
+                except BlockingIOError:
+                    time.sleep(0.02)
+            return len(got)
+        finally:
+            os.close(fd)
+
+    cable = plug()
+    sim = sim_factory("hover", link=f"serial:{link}:921600", duration=60)
+    assert heard() >= 200
+    cable.terminate()
+    cable.wait()
+    time.sleep(1.0)  # unplugged for a second
+    cable = plug()
+    try:
+        assert heard() >= 200
+    finally:
+        s = sim.stop()
+        cable.terminate()
+        cable.wait()
+    assert s["ticks"] > 250 and s["transport"]["reopens"] >= 1
