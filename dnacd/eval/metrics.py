@@ -119,7 +119,9 @@ def lap_errors(cols: dict, *, warmup_s: float, lap_s: float, end_s: float | None
         raise MetricsError(f"lap_s={lap_s!r}: must be > 0")
     t = cols["t_s"]
     e2 = np.square(error_norm_deg(cols))
-    stop = float(t[-1]) if end_s is None else min(float(t[-1]), end_s)
+    # the last row covers one tick more: a 10 s run at 250 Hz ends at 9.996 s but holds 10 s
+    tick = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    stop = float(t[-1]) + tick if end_s is None else min(float(t[-1]) + tick, end_s)
     out = []
     k = 0
     while warmup_s + (k + 1) * lap_s <= stop + 1e-9:

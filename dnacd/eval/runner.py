@@ -40,25 +40,34 @@ from . import metrics
 # service defaults). Lockstep stretches wall time (the vehicle waits for each
 # answer, and a training deadline step waits for the trainer), so the rules on
 # the wall clock must not fire on it: attitude staleness and heartbeat loss
-# (monotonic clock), step overruns (wall-time latency on a shared machine).
-# hold_s = 0: engage at the first fresh ATTITUDE instead of after 1 s, so the
-# daemon answers every tick (a silent companion costs the vehicle a lockstep
-# timeout per tick); zero_offsets = 100: after a cut the daemon keeps
-# answering with zeros for 0.4 s instead of going silent. FCU-time rules
-# (tracking error, saturation, staleness of target/torque, the 2 s ramp) are
-# the service's.
+# (monotonic clock), step overruns (wall-time latency on a shared machine), a
+# busy trainer (wall seconds). hold_s = 0 and ramp_s = 0: full authority from
+# the first fresh ATTITUDE, so the daemon answers every tick from tick 0 (with
+# the service's 2 s ramp the first tick has authority 0 and goes unanswered,
+# which would cost a whole lockstep timeout); zero_offsets = 100: after a cut
+# the daemon keeps answering with zeros for 0.4 s instead of going silent.
+# FCU-time rules (tracking error, saturation, target/torque staleness) are the
+# service's.
 EVAL_DAEMON_CONFIG: dict[str, dict] = {
     "controller": {"lockstep": True},
     "telemetry": {"mode": "off"},
-    "watchdog": {"attitude_timeout_ms": 5000.0, "heartbeat_timeout_s": 60.0, "step_budget_us": 1e6,
-                 "hold_s": 0.0, "zero_offsets": 100},
+    "trainer": {"hang_timeout_s": 120.0},
+    "watchdog": {"attitude_timeout_ms": 10000.0, "heartbeat_timeout_s": 60.0, "step_budget_us": 1e6,
+                 "hold_s": 0.0, "ramp_s": 0.0, "zero_offsets": 100},
     "log": {"level": "warning"},
 }
 
-# sim_link's wall-clock wait per tick for the daemon's answer [ms]. Long, so a
-# slow step (a training deadline on a loaded machine) never lets the vehicle
-# advance without its offset, which would make the run machine-dependent.
-LOCKSTEP_TIMEOUT_MS = 3000.0
+# Controllers with a background trainer, and the lockstep wait for it [s wall]
+# at a weight-apply deadline (the controller's default, 5 s, is exceeded on a
+# loaded 2-core machine by the worker's first cycle, which imports torch).
+TRAINER_CONTROLLERS = ("dnac", "dnac_feedback", "dnac_outer", "dmrac")
+TRAINER_TIMEOUT_S = 60.0
+
+# sim_link's wall-clock wait per tick for the daemon's answer [ms]. Longer than
+# any wait of the daemon (TRAINER_TIMEOUT_S), so the vehicle never advances
+# without its offset: the run does not depend on the machine's speed or load.
+# A run where it still happened records lockstep_timeouts > 0 (flagged in results.md).
+LOCKSTEP_TIMEOUT_MS = 90000.0
 
 # The stronger PID baseline ``pid_strong``: the autopilot's own roll/pitch
 # attitude gains raised (scenario [autopilot] override), chosen by the sweep in
@@ -110,6 +119,7 @@ class RunSpec:
         """Stable hash of everything that determines the run's outcome."""
         d = asdict(self)
         d["faults"] = list(self.faults)
+        d["eval"] = [EVAL_DAEMON_CONFIG, TRAINER_TIMEOUT_S, LOCKSTEP_TIMEOUT_MS]  # the harness too
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -291,8 +301,11 @@ def daemon_table(spec: RunSpec, endpoint: str, socket_path: str) -> dict:
     d["controller"].update({"name": v.controller, "seed": int(spec.seed)})
     for sec, kv in v.daemon.items():
         d.setdefault(sec, {}).update(kv)
-    if v.params:
-        d["controller"][v.controller] = dict(v.params)
+    params = dict(v.params)
+    if v.controller in TRAINER_CONTROLLERS:
+        params.setdefault("trainer_timeout_s", TRAINER_TIMEOUT_S)
+    if params:
+        d["controller"][v.controller] = params
     return d
 
 
@@ -373,7 +386,7 @@ def run_one(spec: RunSpec, out: str | Path, *, wall_timeout_s: float | None = No
     duration = float(spec.duration_s if spec.duration_s is not None else raw.get("duration_s", 60.0))
     (rdir / "scenario.toml").write_text(to_toml(raw))
     if wall_timeout_s is None:
-        wall_timeout_s = 120.0 + 20.0 * duration
+        wall_timeout_s = 300.0 + 20.0 * duration
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     tmp = tempfile.mkdtemp(prefix="dnacd-eval-")  # short path: AF_UNIX paths are limited to 108 bytes
     sock = os.path.join(tmp, "d.sock")

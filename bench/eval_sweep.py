@@ -1,0 +1,129 @@
+"""Same-budget gain sweep for every controller on sim_link, through the real daemon.
+
+Every controller gets the same budget: FIVE values of its one main gain, one
+seed (``--seed``, default 100: not one of the evaluation seeds 0..4, so the
+gains are not tuned on the runs they are judged on), ``--duration`` seconds
+of ``--scenario`` (default exp1_circle, 30 s), all through ``dnacd.eval.runner``
+(sim_link lockstep + ``dnacd run``), exactly like ``dnacd eval``.
+
+- pid (the autopilot's own roll/pitch attitude gains, controller none):
+  bandwidth scale s on omega_n with the damping ratio kept, P = 1.8 s^2,
+  D = 0.24 s (the vehicle file's P = 1.8, D = 0.24 give omega_n ~ 12 rad/s,
+  zeta ~ 0.8 on the rigid body). "Well damped" is checked, not assumed: a
+  hover started at 0.2 rad roll (initial condition response, no disturbance);
+  a gain set qualifies when the roll overshoot is <= 10 % of the initial
+  angle (zeta >~ 0.6 for a second-order loop; the motor lag lowers it as the
+  gain rises).
+- mrac, dmrac: gamma in 0.2, 0.6, 2, 6, 20; dnac: gamma_w in 1, 3, 10, 30, 100.
+
+The pick is the lowest attitude error L2 among the qualifying values (pid:
+well damped; all: no watchdog cut). Prints one line per value and the picks
+as ``dnacd eval --set`` options. Usage::
+
+    python bench/eval_sweep.py [--out /work/eval_out/sweep] [--jobs 2] [--duration 30] [--seed 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from dnacd.eval import metrics, runner  # noqa: E402
+
+PID_SCALES = (1.0, 1.25, 1.5, 1.75, 2.0)
+GRIDS = {
+    "mrac": ("gamma", (0.2, 0.6, 2.0, 6.0, 20.0)),
+    "dmrac": ("gamma", (0.2, 0.6, 2.0, 6.0, 20.0)),
+    "dnac": ("gamma_w", (1.0, 3.0, 10.0, 30.0, 100.0)),
+}
+OVERSHOOT_MAX = 0.10
+STEP_RAD = 0.2
+
+
+def pid_gains(s: float) -> dict:
+    """Autopilot roll/pitch P and D for bandwidth scale s (damping ratio kept)."""
+    p, d = round(1.8 * s * s, 4), round(0.24 * s, 4)
+    return {"roll_p": p, "roll_d": d, "pitch_p": p, "pitch_d": d}
+
+
+def overshoot(out: Path, rec: dict) -> float:
+    """Roll overshoot past zero as a fraction of the initial roll (step test)."""
+    from sim_link.truth import read_truth
+
+    c = read_truth(out / rec["run_dir"] / "truth.csv")
+    return max(0.0, -float(min(c["roll"]))) / STEP_RAD
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default="/work/eval_out/sweep")
+    ap.add_argument("--scenario", default="exp1_circle")
+    ap.add_argument("--duration", type=float, default=30.0)
+    ap.add_argument("--seed", type=int, default=100)
+    ap.add_argument("--jobs", type=int, default=None)
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+
+    specs, meta = [], []
+    for s in PID_SCALES:
+        g = pid_gains(s)
+        v = runner.Variant(f"pid_s{s:g}", "none", scenario={"autopilot": g})
+        specs.append(runner.RunSpec(a.scenario, v, a.seed, a.duration))
+        meta.append(("pid", "scale", s, "track"))
+        step = runner.Variant(f"pid_s{s:g}", "none",
+                              scenario={"autopilot": g, "initial": {"rpy_rad": [STEP_RAD, 0.0, 0.0]}})
+        specs.append(runner.RunSpec("hover", step, a.seed, 3.0, warmup_s=0.0))
+        meta.append(("pid", "scale", s, "step"))
+    for name, (key, grid) in GRIDS.items():
+        for g in grid:
+            v = runner.Variant(f"{name}_{key}{g:g}", name, params={key: g})
+            specs.append(runner.RunSpec(a.scenario, v, a.seed, a.duration))
+            meta.append((name, key, g, "track"))
+    recs, errors = runner.run_campaign(specs, out, jobs=a.jobs)
+    for s, e in errors:
+        print(f"FAILED {s.scenario}/{s.variant.label}: {e}")
+    by_label = {(r["scenario"], r["controller"]): r for r in recs}
+
+    print(f"\nsweep on {a.scenario}, {a.duration:g} s, seed {a.seed}, warm-up {runner.DEFAULT_WARMUP_S:g} s "
+          "(attitude error L2, deg):")
+    picks = {}
+    for ctrl in ["pid", *GRIDS]:
+        rows = []
+        for (c, key, val, kind), spec in zip(meta, specs):
+            if c != ctrl or kind != "track":
+                continue
+            r = by_label.get((Path(a.scenario).stem, spec.variant.label))
+            if r is None:
+                continue
+            ok = not r.get("cuts")
+            extra = ""
+            if ctrl == "pid":
+                st = by_label.get(("hover", spec.variant.label))
+                ov = overshoot(out, st) if st else math.nan
+                ok = ok and ov <= OVERSHOOT_MAX
+                g = pid_gains(val)
+                extra = f" (P={g['roll_p']:g} D={g['roll_d']:g}, overshoot {100 * ov:.1f} %)"
+            rows.append((r["attitude_l2_deg"], val, ok))
+            print(f"  {ctrl:6s} {key}={val:<6g} att_l2={r['attitude_l2_deg']:.3f} pos_l2={r['position_l2_cm']:.1f} cm"
+                  f" cuts={sum(r.get('cuts', {}).values())}{extra}{'' if ok else '  [disqualified]'}")
+        good = [x for x in rows if x[2]]
+        if good:
+            best = min(good)
+            picks[ctrl] = best[1]
+            print(f"  -> {ctrl}: {GRIDS[ctrl][0] if ctrl in GRIDS else 'scale'}={best[1]:g} ({best[0]:.3f} deg)")
+    print("\npicks as dnacd eval options:")
+    for ctrl, val in picks.items():
+        if ctrl == "pid":
+            print(f"  pid_strong: {pid_gains(val)}  (dnacd.eval.runner.PID_STRONG_AUTOPILOT)")
+        else:
+            key = GRIDS[ctrl][0]
+            print(f"  --controllers {ctrl}_tuned={ctrl} --set {ctrl}_tuned:controller.{ctrl}.{key}={val:g}")
+    return 1 if errors else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
