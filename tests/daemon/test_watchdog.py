@@ -1,0 +1,260 @@
+"""dnacd.watchdog: one test per rule on the pure state machine, plus hold and ramp."""
+
+import pytest
+
+from dnacd.watchdog import CUT, ENGAGED, RAMPING, REASONS, Watchdog, WatchdogParams
+
+P = WatchdogParams(hold_s=0.1, ramp_s=0.2, heartbeat_timeout_s=1.5, saturation_s=0.5,
+                   tracking_error_deg=10.0, tracking_error_s=0.3, overrun_window=10, overrun_limit=3,
+                   hang_timeout_s=2.0)
+DT_US = 4000
+
+
+class Feed:
+    """Drives a Watchdog like the daemon does: 250 Hz samples, FCU and monotonic time."""
+
+    def __init__(self, params=P):
+        self.wd = Watchdog(params)
+        self.t_us = 0
+        self.now = 100.0
+        self.edges = []
+
+    def step(self, n=1, *, attitude=True, target=True, torque=True, heartbeat=True, armed=True,
+             u=(0.0, 0.0), err=0.0, fault=False, latency_us=100.0):
+        for _ in range(n):
+            self.t_us += DT_US
+            self.now += DT_US * 1e-6
+            wd = self.wd
+            if heartbeat:
+                wd.heartbeat(self.now, armed)
+            if target:
+                wd.target(self.t_us)
+            if torque:
+                wd.torque(self.t_us)
+            if attitude:
+                wd.attitude(self.now, self.t_us)
+                wd.tracking(self.t_us, err)
+            e = wd.evaluate(self.now)
+            if e:
+                self.edges += e
+            if attitude and wd.authority > 0:
+                wd.output(self.t_us, u[0], u[1], 0.2, fault)
+            else:
+                wd.not_running()
+            wd.latency(latency_us)
+            e = wd.evaluate(self.now)
+            if e:
+                self.edges += e
+        return self.wd
+
+    def engage(self):
+        self.step(100)
+        assert self.wd.state == ENGAGED and self.wd.authority == 1.0
+        self.edges.clear()
+
+
+def test_starts_cut_then_holds_and_ramps():
+    f = Feed()
+    wd = f.wd
+    assert wd.state == CUT and wd.authority == 0.0
+    f.step(1)
+    assert wd.state == CUT  # hold time not yet over
+    f.step(25)  # 0.104 s > hold 0.1 s
+    assert wd.state == RAMPING
+    a = []
+    for _ in range(50):
+        f.step(1)
+        a.append(wd.authority)
+    assert all(x <= y for x, y in zip(a, a[1:])), "ramp must be monotonic"
+    assert 0.0 < a[0] < 0.1 and a[-1] == 1.0 and wd.state == ENGAGED
+    assert wd.cuts == {}
+
+
+def expect_cut(f, reason):
+    assert f.wd.state == CUT and f.wd.authority == 0.0
+    assert f.wd.last_cut_reason == reason
+    assert f.wd.cuts == {reason: 1}
+    assert f.edges[0] == reason
+
+
+def recovers(f, **kw):
+    f.step(60, **kw)
+    assert f.wd.state in (RAMPING, ENGAGED)
+    f.step(60, **kw)
+    assert f.wd.state == ENGAGED
+
+
+def test_attitude_stale_uses_monotonic_clock():
+    f = Feed()
+    f.engage()
+    f.now += 0.049
+    assert f.wd.evaluate(f.now) is None and f.wd.state == ENGAGED
+    f.now += 0.002
+    assert f.wd.evaluate(f.now) == ["attitude_stale"]
+    expect_cut_state = f.wd
+    assert expect_cut_state.state == CUT and f.wd.cuts == {"attitude_stale": 1}
+    recovers(f)
+
+
+def test_target_stale_on_fcu_clock():
+    f = Feed()
+    f.engage()
+    f.step(12, target=False)  # 48 ms: still fresh
+    assert f.wd.state == ENGAGED
+    f.step(1, target=False)  # 52 ms > 50 ms
+    expect_cut(f, "target_stale")
+    recovers(f)
+
+
+def test_torque_stale_on_fcu_clock():
+    f = Feed()
+    f.engage()
+    f.step(13, torque=False)
+    expect_cut(f, "torque_stale")
+    recovers(f)
+
+
+def test_heartbeat_lost():
+    f = Feed()
+    f.engage()
+    f.step(370, heartbeat=False)  # 1.48 s
+    assert f.wd.state == ENGAGED
+    f.step(10, heartbeat=False)
+    expect_cut(f, "heartbeat_lost")
+    recovers(f)
+
+
+def test_disarmed():
+    f = Feed()
+    f.engage()
+    f.step(1, armed=False)
+    expect_cut(f, "disarmed")
+    f.step(100, armed=False)
+    assert f.wd.state == CUT
+    recovers(f)
+
+
+def test_controller_fault_cuts_and_clears_at_next_valid_sample():
+    f = Feed()
+    f.engage()
+    f.step(1, fault=True)
+    expect_cut(f, "controller_fault")
+    recovers(f)
+
+
+def test_saturation_longer_than_limit():
+    f = Feed()
+    f.engage()
+    f.step(120, u=(0.2, 0.0))  # 0.48 s at the limit
+    assert f.wd.state == ENGAGED
+    f.step(10, u=(0.0, -0.2))
+    expect_cut(f, "saturation")
+    recovers(f)
+
+
+def test_saturation_timer_resets_below_limit():
+    f = Feed()
+    f.engage()
+    for _ in range(5):
+        f.step(100, u=(0.2, 0.0))
+        f.step(1, u=(0.1, 0.0))
+    assert f.wd.state == ENGAGED
+
+
+def test_tracking_error_longer_than_limit():
+    f = Feed()
+    f.engage()
+    err = 0.2  # rad > 10 deg
+    f.step(70, err=err)  # 0.28 s
+    assert f.wd.state == ENGAGED
+    f.step(10, err=err)
+    expect_cut(f, "tracking_error")
+    f.step(100, err=err)
+    assert f.wd.state == CUT, "no re-engagement while the error persists"
+    recovers(f)
+
+
+def test_trainer_dead_and_hang():
+    f = Feed()
+    f.engage()
+    f.wd.trainer({"trainer_alive": False, "trainer_busy_s": 0.0})
+    f.step(1)
+    expect_cut(f, "trainer_dead")
+    f.wd.trainer({"trainer_alive": True, "trainer_busy_s": 0.0})
+    recovers(f)
+    f.edges.clear()
+    f.wd.trainer({"trainer_alive": True, "trainer_busy_s": 2.5})
+    f.step(1)
+    assert f.wd.state == CUT and f.wd.last_cut_reason == "trainer_hang" and f.edges[0] == "trainer_hang"
+
+
+def test_overrun_repeated_not_single():
+    f = Feed()
+    f.engage()
+    f.step(2, latency_us=5000)
+    f.step(8)
+    f.step(2, latency_us=5000)
+    assert f.wd.state == ENGAGED  # 2 in any window of 10: below the limit of 3
+    f.step(3, latency_us=5000)
+    expect_cut(f, "overrun")
+    recovers(f)
+
+
+def test_fcu_reboot():
+    f = Feed()
+    f.engage()
+    f.wd.reboot(None, None)
+    f.t_us = 0  # the FCU clock restarts
+    e = f.wd.evaluate(f.now)
+    assert e[0] == "fcu_reboot" and f.wd.state == CUT
+    recovers(f)
+    assert f.wd.cuts == {"fcu_reboot": 1}
+
+
+def test_bad_input():
+    f = Feed()
+    f.engage()
+    f.wd.bad_input()
+    f.wd.evaluate(f.now)
+    assert f.wd.state == CUT and f.wd.last_cut_reason == "bad_input"
+    recovers(f)
+
+
+def test_operator_cut_holds_until_resume():
+    f = Feed()
+    f.engage()
+    f.wd.operator_cut()
+    f.step(1)
+    expect_cut(f, "operator")
+    f.step(200)
+    assert f.wd.state == CUT
+    f.wd.operator_resume()
+    recovers(f)
+
+
+def test_link_lost():
+    f = Feed()
+    f.engage()
+    f.wd.link(False)
+    f.step(1)
+    expect_cut(f, "link_lost")
+    f.wd.link(True)
+    recovers(f)
+
+
+def test_cause_during_ramp_cuts_again_and_restarts_hold():
+    f = Feed()
+    f.step(30)
+    assert f.wd.state == RAMPING
+    f.step(1, armed=False)
+    assert f.wd.state == CUT and f.wd.cuts == {"disarmed": 1}
+    f.step(20)
+    assert f.wd.state == CUT  # hold restarts from the clearing
+
+
+def test_every_reason_has_a_unit_test():
+    import inspect
+    import sys
+    src = inspect.getsource(sys.modules[__name__])
+    for r in REASONS:
+        assert f'"{r}"' in src, r
