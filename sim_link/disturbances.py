@@ -355,9 +355,9 @@ class Walls(Disturbance):
     PARAMS = {
         "segments_ne": [[-2.0, -3.5, 2.0, -3.5]],
         "height_m": 2.5,
-        "range_m": 1.0,
-        "force_max_n": 1.2,
-        "torque_max_nm": 0.12,
+        "range_m": 1.2,
+        "force_max_n": 2.0,
+        "torque_max_nm": 0.3,
         "turbulence": 0.6,
         "turbulence_time_s": 0.1,
     }

@@ -129,7 +129,7 @@ def test_walls_pull_toward_the_wall_and_tilt_it_with_noise():
     c = _run({"disturbance": [wall]}, 4.0)
     far = _run({"disturbance": [{**wall, "segments_ne": [[-2.0, 3.0, 2.0, 3.0]]}]}, 4.0)
     late = c["t_s"] > 1.0
-    assert c["walls_dist_m"][late].mean() == pytest.approx(0.5, abs=0.1)
+    assert 0.2 < c["walls_dist_m"][late].mean() < 0.45  # sucked toward the wall from 0.5 m
     assert c["walls_fe"][late].mean() > 0.1  # drawn east, toward the wall
     assert np.std(c["walls_fe"][late]) > 0.05  # stochastic part
     assert c["walls_tx"][late].mean() > 0.005  # rolled toward the wall (right side down)
