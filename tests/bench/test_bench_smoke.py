@@ -1,0 +1,65 @@
+"""Smoke test of ``dnacd bench latency``: the real command, the real daemon,
+both references, 1.5 s at 200 Hz. Checks the output's fields and their
+consistency, never an absolute time (figures belong to the benchmark)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+FIELDS = ("rate_hz", "sent", "answered", "p50_us", "p99_us", "p999_us", "max_us", "cpu_percent", "rss_mb")
+
+
+def _ordered(f: dict) -> bool:
+    return f["p50_us"] <= f["p99_us"] <= f["p999_us"] <= f["max_us"]
+
+
+def test_latency_smoke_fields(tmp_path):
+    out = tmp_path / "b.json"
+    cmd = [sys.executable, "-m", "dnacd", "bench", "latency", "--rate", "200", "--duration", "1.5",
+           "--reference", "echo,naive", "--warmup", "0.2", "--json", str(out), "--keep", str(tmp_path / "k")]
+    p = subprocess.run(cmd, cwd=str(REPO), capture_output=True, text=True, timeout=240)
+    assert p.returncode == 0, p.stderr[-3000:]
+    doc = json.loads(out.read_text())
+    runs = {r["target"]: r for r in doc["runs"]}
+    assert set(runs) == {"echo", "dnacd", "naive"}
+    for name, r in runs.items():
+        for k in FIELDS:
+            assert r[k] is not None, (name, k)
+        assert r["rate_hz"] == 200.0
+        assert r["sent"] == 300  # 1.5 s at 200 Hz, every tick of the window accounted for
+        assert 0 < r["answered"] <= r["sent"], name
+        assert _ordered(r), (name, r)
+        assert r["cpu_percent"] > 0 and r["rss_mb"] > 1, name
+        assert r["achieved_rate_hz"] > 0
+    d = runs["dnacd"]
+    assert d["controller"] == "dnac" and d["telemetry"] == "off"
+    # The split partitions the window; each side has its own figures.
+    assert d["training"]["sent"] + d["outside"]["sent"] == d["sent"]
+    assert d["training"]["answered"] + d["outside"]["answered"] == d["answered"]
+    assert d["outside"]["answered"] > 0 and _ordered(d["outside"])
+    assert "watchdog_cuts" in d["daemon"] and d["daemon"]["trainer_cycles"] >= 1
+    # The daemon (with its trainer worker) uses more memory than the torch-free echo.
+    assert d["rss_mb"] > runs["echo"]["rss_mb"]
+    # Printed: the table, the ratios, the targets that apply at 200 Hz.
+    text = p.stdout
+    assert "p99_us" in text and "dnacd/dnac/tel=off" in text and "vs echo: p50 x" in text
+    assert "naive/dnacd: p50 x" in text
+    assert any(c["target"].startswith("200 Hz tel=off: naive p99 / dnacd p99") for c in doc["checks"])
+    assert any("CPU" in c["target"] for c in doc["checks"])
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["latency", "--rate", "0"], "--rate 0"),
+    (["latency", "--reference", "fast"], "'fast'"),
+    (["latency", "--controller", "pid9"], "'pid9'"),
+    (["sweep", "--rates", "200,x"], "200,x"),
+])
+def test_bad_arguments_are_named(argv, needle):
+    p = subprocess.run([sys.executable, "-m", "dnacd", "bench", *argv], cwd=str(REPO),
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    assert needle in p.stderr
