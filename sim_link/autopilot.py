@@ -142,6 +142,11 @@ class Autopilot:
         if not self.armed:
             self.offsets_ignored += 1
             return False
+        try:
+            tau_roll, tau_pitch = float(tau_roll), float(tau_pitch)
+        except (TypeError, ValueError):
+            self.offsets_rejected += 1
+            return False
         if not (math.isfinite(tau_roll) and math.isfinite(tau_pitch)):
             self.offsets_rejected += 1
             return False

@@ -138,7 +138,11 @@ class Sim:
         return self.ap.set_offset(self.t_s, tau_roll, tau_pitch)
 
     def advance(self, dt_s: float) -> None:
-        """Integrate physics + autopilot over dt_s [s] (rounded to whole physics steps)."""
+        """Integrate physics + autopilot over dt_s [s] (rounded to whole physics steps).
+
+        Raises ValueError for a negative or non-finite dt_s."""
+        if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s >= 0):
+            raise ValueError(f"advance(dt_s={dt_s!r}): must be a finite number >= 0 [s]")
         n = int(round(dt_s / self.dt))
         for _ in range(n):
             self._physics_step()
@@ -232,9 +236,10 @@ class Sim:
         """Evaluate active disturbances at the current state (held over the next step).
 
         Force/torque disturbances every physics step (``per_step``) or every
-        control tick (fan, walls: held in between; their windows then open at
-        the first tick or step at/after start_s); sensor ones at control ticks;
-        coupled ones (integrated inside the physics) only switch on/off.
+        control tick (fan, walls: held in between); sensor ones at control
+        ticks; coupled ones (integrated inside the physics) only switch on/off.
+        When no per-step disturbance exists this runs at ticks only, so every
+        time window opens/closes at the first tick at or after its start_s/end_s.
         """
         outs = self._dist_out
         st = self.state
@@ -315,10 +320,12 @@ class Sim:
         ph.tau_ext = self._tau_ext
         ph.step(self.dt)
         self.step_i += 1
-        self._update_state(self.dt)
         tick = self.step_i % self.steps_per_tick == 0
-        if self.dists:
-            self._update_disturbances(self.t_s, sensor_tick=tick)
+        # Between ticks only per-step disturbances need the state (the others are held).
+        if tick or self._every_step:
+            self._update_state(self.dt)
+            if self.dists:
+                self._update_disturbances(self.t_s, sensor_tick=tick)
         if tick:
             self._on_tick()
 

@@ -98,9 +98,13 @@ def test_disarmed_ignores_offsets_and_nonfinite_offsets_are_rejected():
     assert sim.sample().offset_applied == (0.0, 0.0)  # nothing was stored while disarmed
     assert sim.set_offset(float("nan"), 0.1) is False
     assert sim.set_offset(0.1, float("inf")) is False
+    assert sim.set_offset(None, "x") is False
     sim.advance(TICK)
     assert sim.sample().offset_applied == (0.0, 0.0)
-    assert sim.ap.offsets_rejected == 2
+    assert sim.ap.offsets_rejected == 3
+    for bad in (float("nan"), -0.004, float("inf")):
+        with pytest.raises(ValueError, match="dt_s"):
+            sim.advance(bad)
 
 
 def test_attitude_loop_is_well_damped():
