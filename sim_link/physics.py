@@ -227,6 +227,7 @@ class QuadPhysics:
         self._itm = 1.0 / self.tau_m
         self.coupled: list[Coupled] = []
         self._coupled_active: list[bool] = []
+        self._single = None  # the only coupled body, while it is the only one and active
         self.y: list[float] = [0.0] * N_BASE
         self.y[6] = 1.0
         # Inputs held over a step.
@@ -253,6 +254,7 @@ class QuadPhysics:
         """Attach a coupled disturbance; returns its index. Starts inactive."""
         self.coupled.append(c)
         self._coupled_active.append(False)
+        self._single = None
         self.y.extend([0.0] * c.n_state)
         return len(self.coupled) - 1
 
@@ -269,6 +271,8 @@ class QuadPhysics:
         if active and not self._coupled_active[i]:
             self._reinit_coupled(i)
         self._coupled_active[i] = active
+        one = len(self.coupled) == 1 and self._coupled_active[0]
+        self._single = self.coupled[0] if one else None
 
     def set_inputs(self, motor_cmd: Sequence[float], f_ext_ned=(0.0, 0.0, 0.0),
                    tau_ext_body=(0.0, 0.0, 0.0), motor_scale=(1.0, 1.0, 1.0, 1.0)) -> None:
@@ -326,7 +330,12 @@ class QuadPhysics:
         ty = d * (t0 + t2 - t1 - t3) + self.tau_ext[1]
         tz = self.kq * (t0 + t1 - t2 - t3) + self.tau_ext[2]
         out_extra: list[float] | None = None
-        if self.coupled:
+        if self._single is not None:
+            # The common case (one coupled body, active): no loop, no slicing bookkeeping.
+            out_extra, F, Tq = self._single.deriv(y, quat_to_rot(qw, qx, qy, qz), y[N_BASE:])
+            fn += F[0]; fe += F[1]; fd += F[2]
+            tx += Tq[0]; ty += Tq[1]; tz += Tq[2]
+        elif self.coupled:
             R = quat_to_rot(qw, qx, qy, qz)
             a = N_BASE
             out_extra = []
@@ -357,7 +366,7 @@ class QuadPhysics:
             (c0 - t0) * itm, (c1 - t1) * itm, (c2 - t2) * itm, (c3 - t3) * itm,
         ]
         if out_extra is not None:
-            dy += out_extra
+            dy.extend(out_extra)
         return dy
 
     def coupled_wrench(self, i: int) -> tuple[tuple, tuple]:

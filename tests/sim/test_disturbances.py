@@ -198,3 +198,16 @@ def _run_named(name, t_s, seed):
         sim.advance(TICK)
         rows.append(sim.truth())
     return rows
+
+
+def test_two_bottles_and_a_window_use_the_general_coupled_path():
+    c = _run({"disturbance": [{"type": "bottle"},
+                              {"type": "bottle", "attach_body_m": [0.1768, -0.1768, 0.02], "start_s": 1.0}]}, 3.0)
+    late, early = c["t_s"] > 2.0, c["t_s"] < 1.0
+    w = 0.125 * 9.81
+    assert c["bottle2_on"][early].max() == 0 and np.all(c["bottle2_fd"][early] == 0.0)
+    assert c["bottle2_fd"][late].mean() == pytest.approx(w, rel=0.05)
+    # mirrored attach points: their roll/pitch torques cancel, so the bias goes away
+    assert (c["bottle_tx"] + c["bottle2_tx"])[late].mean() == pytest.approx(0.0, abs=0.01)
+    er, ep = _att_err(c, late)
+    assert abs(er.mean()) < 0.2 * 0.1768 * w / KP_NM
