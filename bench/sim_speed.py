@@ -20,6 +20,7 @@ process's CPU time instead, i.e. what one idle core would give.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
@@ -31,9 +32,11 @@ from sim_link.core import Sim  # noqa: E402
 from sim_link.scenario import load_scenario  # noqa: E402
 
 
-def run(name: str, sim_s: float, with_truth: bool) -> tuple[float, float]:
+def run(name: str, sim_s: float, with_truth: bool, drop: str | None = None) -> tuple[float, float]:
     """(simulated s per wall s, simulated s per CPU s of this process)."""
     scn = load_scenario(name)
+    if drop:
+        scn = dataclasses.replace(scn, disturbances=tuple(d for d in scn.disturbances if d.type != drop))
     sim = Sim(scn)
     h = 1.0 / scn.control_rate_hz
     n = int(round(sim_s / h))
@@ -55,16 +58,20 @@ def main() -> int:
     ap.add_argument("scenarios", nargs="*", default=["hover", "nominal_circle", "exp1_circle", "exp2_rose"])
     ap.add_argument("--sim-s", type=float, default=20.0, help="simulated seconds per run")
     ap.add_argument("--repeat", type=int, default=3, help="runs per figure (the best is printed)")
+    ap.add_argument("--drop", default=None, metavar="TYPE",
+                    help="also measure each scenario without its disturbances of this type (e.g. bottle)")
     a = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f}; {a.sim_s:g} simulated s per run, best of {a.repeat}")
-    print(f"{'scenario':16s} {'physics [x real time]':>22s} {'(per CPU s)':>12s} "
+    print(f"{'scenario':22s} {'physics [x real]':>16s} {'(per CPU s)':>12s} "
           f"{'+sample+truth [x]':>18s} {'(per CPU s)':>12s} {'us/physics step':>16s}")
-    for name in a.scenarios:
-        phys = max(run(name, a.sim_s, False) for _ in range(a.repeat))
-        full = max(run(name, a.sim_s, True) for _ in range(a.repeat))
+    jobs = [(n, None) for n in a.scenarios] + ([(n, a.drop) for n in a.scenarios] if a.drop else [])
+    for name, drop in jobs:
+        phys = max(run(name, a.sim_s, False, drop) for _ in range(a.repeat))
+        full = max(run(name, a.sim_s, True, drop) for _ in range(a.repeat))
         scn = load_scenario(name)
         us = 1e6 / (phys[0] * scn.physics_rate_hz)
-        print(f"{name:16s} {phys[0]:22.1f} {phys[1]:12.1f} {full[0]:18.1f} {full[1]:12.1f} {us:16.1f}")
+        label = name + (f"-{drop}" if drop else "")
+        print(f"{label:22s} {phys[0]:16.1f} {phys[1]:12.1f} {full[0]:18.1f} {full[1]:12.1f} {us:16.1f}")
         sys.stdout.flush()
     return 0
 
