@@ -529,12 +529,12 @@ class Daemon:
             self._decide(now)
             self._step_end(t_ns, sent=False)
             return
+        t_us = vs.t_us
+        wd.attitude(now, t_us)  # before reboot(): it clears the one-shot causes
         if r is REBOOT:
             log.warning("autopilot reboot detected (FCU time went backwards to %d ms)", m.time_boot_ms)
             wd.reboot(vs.t_target_us, vs.t_torque_us)
             self.requests.reset()  # a rebooted FCU forgot our stream rates
-        t_us = vs.t_us
-        wd.attitude(now, t_us)
         if vs.t_target_us is not None:
             wd.tracking(t_us, vs.tracking_error())
         self._decide(now)

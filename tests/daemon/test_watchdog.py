@@ -203,8 +203,9 @@ def test_overrun_repeated_not_single():
 def test_fcu_reboot():
     f = Feed()
     f.engage()
+    f.t_us = 0  # the FCU clock restarts; the daemon's order: attitude(), then reboot()
+    f.wd.attitude(f.now, f.t_us)
     f.wd.reboot(None, None)
-    f.t_us = 0  # the FCU clock restarts
     e = f.wd.evaluate(f.now)
     assert e[0] == "fcu_reboot" and f.wd.state == CUT
     recovers(f)
