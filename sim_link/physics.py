@@ -313,7 +313,7 @@ class QuadPhysics:
     # ---- dynamics
 
     def deriv(self, y: Sequence[float]) -> list[float]:
-        """dy/dt for the held inputs (also fills coupled_force/coupled_torque)."""
+        """dy/dt of the state y for the held inputs (coupled bodies included)."""
         vn, ve, vd, qw, qx, qy, qz, p, q, r, t0, t1, t2, t3 = y[3:17]
         # Third column of R (body z axis in NED): all the thrust needs.
         r2 = 2.0 * (qx * qz + qw * qy)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from sim_link.core import Sim
-from sim_link.scenario import SCENARIOS_DIR, ScenarioError, load_scenario, parse_scenario
+from sim_link.scenario import SCENARIOS_DIR, ScenarioError, load_scenario
 from sim_link.trajectories import TRAJECTORY_KEYS, make_trajectory
 from sim_link.truth import TruthWriter, read_truth
 
