@@ -262,6 +262,7 @@ class Sim:
             return  # only tick-rate disturbances: their forces are held
         fn = fe = fd = tx = ty = tz = 0.0
         ms = None
+        madd, rcom = 0.0, (0.0, 0.0, 0.0)
         for spec, inst in self._step_dists:
             if not (spec.start_s <= t < spec.end_s):
                 outs.pop(spec.label, None)
@@ -275,6 +276,14 @@ class Sim:
             else:
                 o = outs[spec.label]  # held between ticks
             outs[spec.label] = o
+            am = o.get("added_mass")
+            if am is not None:
+                # Carried by the physics itself; combine several as one rigid payload.
+                m2, r2 = am
+                mt = madd + m2
+                rcom = tuple((madd * a + m2 * b) / mt for a, b in zip(rcom, r2)) if mt > 0 else rcom
+                madd = mt
+                continue
             f, tq = o["force_ned"], o["torque_body"]
             fn += f[0]; fe += f[1]; fd += f[2]
             tx += tq[0]; ty += tq[1]; tz += tq[2]
@@ -283,6 +292,8 @@ class Sim:
                 ms = sc if ms is None else tuple(x * y for x, y in zip(ms, sc))
         self._f_ext = (fn, fe, fd)
         self._tau_ext = (tx, ty, tz)
+        self.phys.added_mass_kg = madd
+        self.phys.added_offset_body_m = rcom
         ms = ms or (1.0, 1.0, 1.0, 1.0)
         if ms != self._motor_scale:
             self._motor_scale = ms

@@ -10,6 +10,8 @@ seeded ``numpy.random.Generator``). Each physics step the core calls
 - ``torque_body`` (3,) [N m]: torque about the CoM in body FRD axes,
 
 and optionally ``motor_scale`` (4,) [-] (thrust efficiency per motor),
+``added_mass`` (kg, (3,) body offset [m]: a rigid payload the physics then
+carries; its force/torque are then reports only),
 ``att_noise_rad`` (3,) / ``gyro_noise_radps`` (3,) (added to what the FCU
 estimates/measures), and ``info`` (dict of float) for the ground truth.
 Forces are held constant over the 1 ms physics step (zero-order hold), except
@@ -406,10 +408,13 @@ class Walls(Disturbance):
 
 class AddedMass(Disturbance):
     """A rigid payload of ``mass_kg`` at ``com_offset_body_m`` from the CoM
-    (shifts the centre of mass). Its reaction on the vehicle is
-    m (g - a) at the offset, with a the vehicle's acceleration over the last
-    step (a 1 ms lag, stable since m < vehicle mass): the extra weight, the
-    extra inertia in translation, and the moment r x F of the CoM shift.
+    (shifts the centre of mass). It is handed to the physics
+    (``added_mass_kg``), which solves it inside every RK4 stage: the payload
+    shares the vehicle's acceleration a, and its reaction m (g - a) acts at
+    the offset (extra weight, extra translational inertia, and the moment of
+    the CoM shift). ``force_ned``/``torque_body`` here only report that
+    reaction (from the last step's mean acceleration); the core does not add
+    them again.
     """
 
     PARAMS = {"mass_kg": 0.2, "com_offset_body_m": [0.05, 0.0, 0.0]}
@@ -418,7 +423,8 @@ class AddedMass(Disturbance):
         m = self.prm["mass_kg"]
         g = self.vp.gravity_mps2
         f = (-m * st.acc[0], -m * st.acc[1], m * (g - st.acc[2]))
-        return {"force_ned": f, "torque_body": _cross(tuple(self.prm["com_offset_body_m"]), _rt_mul(st.R, f))}
+        r = tuple(self.prm["com_offset_body_m"])
+        return {"force_ned": f, "torque_body": _cross(r, _rt_mul(st.R, f)), "added_mass": (m, r)}
 
 
 class MotorLoss(Disturbance):

@@ -234,6 +234,8 @@ class QuadPhysics:
         self.t_cmd = [0.0, 0.0, 0.0, 0.0]  # commanded thrust per motor after saturation [N]
         self.f_ext = (0.0, 0.0, 0.0)  # NED [N]
         self.tau_ext = (0.0, 0.0, 0.0)  # body [N m]
+        self.added_mass_kg = 0.0  # rigid payload carried (sim_link.disturbances.AddedMass) [kg]
+        self.added_offset_body_m = (0.0, 0.0, 0.0)  # its position from the CoM, body [m]
         self.last_acc_ned = (0.0, 0.0, 0.0)  # acceleration at the last step's end [m/s^2]
 
     # ---- setup
@@ -350,6 +352,23 @@ class QuadPhysics:
                     out_extra += [0.0] * c.n_state
                 a = b
         m = self.m
+        ma = self.added_mass_kg
+        if ma:
+            # A rigid payload at an offset: it shares the vehicle's acceleration, so
+            # (m + ma) a = F + (m + ma) g; its reaction ma (g - a) acts at the offset
+            # (the a x r and w x (w x r) terms of the offset point are neglected).
+            mt = m + ma
+            an, ae, ad = fn / mt, fe / mt, fd / mt + self.g
+            Fa = (-ma * an, -ma * ae, ma * (self.g - ad))
+            R = quat_to_rot(qw, qx, qy, qz)
+            fbx = R[0] * Fa[0] + R[3] * Fa[1] + R[6] * Fa[2]
+            fby = R[1] * Fa[0] + R[4] * Fa[1] + R[7] * Fa[2]
+            fbz = R[2] * Fa[0] + R[5] * Fa[1] + R[8] * Fa[2]
+            rx, ry, rz = self.added_offset_body_m
+            tx += ry * fbz - rz * fby
+            ty += rz * fbx - rx * fbz
+            tz += rx * fby - ry * fbx
+            fn += Fa[0]; fe += Fa[1]; fd += Fa[2]
         Ix, Iy, Iz = self.inertia
         c0, c1, c2, c3 = self.t_cmd
         itm = self._itm

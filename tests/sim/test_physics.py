@@ -141,7 +141,7 @@ def test_step_halving_converges_fourth_order():
 
 def test_step_halving_changes_nothing_visible_in_closed_loop_with_bottle():
     """The full vehicle (autopilot, motors, the stiff elastic string and slosh
-    of the bottle, added mass) at 1 kHz vs 2 kHz: identical to well below
+    of the bottle, added mass) at 1 kHz vs 2 kHz: identical to far below
     anything a plot or metric shows."""
     base = {
         "duration_s": 8.0,
@@ -162,9 +162,10 @@ def test_step_halving_changes_nothing_visible_in_closed_loop_with_bottle():
     att = max(max(abs(r1[k] - r2[k]) for k in ("roll", "pitch", "yaw")) for r1, r2 in zip(*runs))
     pos = max(max(abs(r1[k] - r2[k]) for k in ("pos_n", "pos_e", "pos_d")) for r1, r2 in zip(*runs))
     swing = max(abs(r1["bottle_swing_rad"] - r2["bottle_swing_rad"]) for r1, r2 in zip(*runs))
-    assert math.degrees(att) < 0.01
-    assert pos < 1e-4
-    assert math.degrees(swing) < 0.05
+    # (measured: ~1e-7 deg and ~1e-9 m; everything coupled is solved inside the RK4 stages)
+    assert math.degrees(att) < 1e-5
+    assert pos < 1e-6
+    assert math.degrees(swing) < 1e-4
     # and the run was not trivial: the bottle swung and the vehicle flew the circle
     assert max(r["bottle_swing_rad"] for r in runs[0]) > math.radians(2)
     assert max(abs(r["pos_e"]) for r in runs[0]) > 0.8
