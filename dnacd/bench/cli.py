@@ -33,6 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     q.add_argument("--telemetry", default="off", choices=("off", "save"),
                    help="daemon telemetry: off, or save to a temporary .rrd (default off)")
     q.add_argument("--controller", default="dnac", metavar="NAME", help="daemon controller (default dnac)")
+    q.add_argument("--also-switch-interval-us", type=float, default=None, metavar="US",
+                   help="experiment: measure dnacd a second time, launched with sys.setswitchinterval(US)")
     _common(q)
     q.set_defaults(bench_func=cmd_latency)
 
@@ -56,6 +58,8 @@ def _common(q: argparse.ArgumentParser) -> None:
     q.add_argument("--warmup", type=float, default=1.0, metavar="S",
                    help="seconds of steady answers before the window (default 1)")
     q.add_argument("--keep", metavar="DIR", help="keep the run directories (configs, logs, arrays) here")
+    q.add_argument("--sched", default="other", choices=("other", "fifo"),
+                   help="fifo: vehicle and companions under chrt -f 20, like the realtime drop-in (default other)")
     q.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -137,9 +141,12 @@ def _machine() -> dict:
 
 
 def _label(r: dict) -> str:
+    s = r["target"]
     if r["target"] == "dnacd":
-        return f"dnacd/{r['controller']}/tel={r['telemetry']}"
-    return r["target"]
+        s = f"dnacd/{r['controller']}/tel={r['telemetry']}"
+        if r.get("switch_interval_us"):
+            s += f"/sw={r['switch_interval_us']:g}us"
+    return s + ("/fifo" if r.get("sched") == "fifo" else "")
 
 
 def _fmt(v, width: int, prec: int = 1) -> str:
@@ -150,14 +157,14 @@ def _fmt(v, width: int, prec: int = 1) -> str:
     return f"{v:>{width}}"
 
 
-HEADER = (f"{'run':<24} {'rate_hz':>7} {'sent':>6} {'answered':>8} {'p50_us':>8} {'p99_us':>8} "
+HEADER = (f"{'run':<34} {'rate_hz':>7} {'sent':>6} {'answered':>8} {'p50_us':>8} {'p99_us':>8} "
           f"{'p999_us':>8} {'max_us':>9} {'cpu_%':>6} {'rss_mb':>7} {'trn_p999':>8} {'out_p999':>8}")
 
 
 def _row(r: dict) -> str:
     trn = r.get("training", {}).get("p999_us")
     out = r.get("outside", {}).get("p999_us")
-    return (f"{_label(r):<24} {r['rate_hz']:>7g} {r['sent']:>6} {r['answered']:>8} {_fmt(r['p50_us'], 8)} "
+    return (f"{_label(r):<34} {r['rate_hz']:>7g} {r['sent']:>6} {r['answered']:>8} {_fmt(r['p50_us'], 8)} "
             f"{_fmt(r['p99_us'], 8)} {_fmt(r['p999_us'], 8)} {_fmt(r['max_us'], 9)} {_fmt(r['cpu_percent'], 6)} "
             f"{_fmt(r['rss_mb'], 7)} {_fmt(trn, 8)} {_fmt(out, 8)}")
 
@@ -180,35 +187,35 @@ def checks(runs: list[dict]) -> list[dict]:
     for d in runs:
         if d["target"] != "dnacd":
             continue
-        rate, tel = d["rate_hz"], d["telemetry"]
+        rate, tel = d["rate_hz"], _label(d)[len("dnacd/"):]
         echo = find("echo", rate)
         if rate == 1000.0:
-            out.append({"target": f"1000 Hz tel={tel}: every ATTITUDE answered", "value": d["answered"],
+            out.append({"target": f"1000 Hz {tel}: every ATTITUDE answered", "value": d["answered"],
                         "limit": d["sent"], "met": d["answered"] == d["sent"]})
         if echo is not None and rate == 1000.0:
             v = ratio(d["p99_us"], echo["p99_us"])
-            out.append({"target": f"1000 Hz tel={tel}: p99 / echo p99 <= {P99_VS_ECHO_MAX}", "value": v,
+            out.append({"target": f"1000 Hz {tel}: p99 / echo p99 <= {P99_VS_ECHO_MAX}", "value": v,
                         "limit": P99_VS_ECHO_MAX, "met": v is not None and v <= P99_VS_ECHO_MAX})
         trn, outs = d.get("training", {}), d.get("outside", {})
         if trn.get("answered") and outs.get("answered"):
             v = ratio(trn["p999_us"], outs["p999_us"])
-            out.append({"target": f"{rate:g} Hz tel={tel}: p99.9 training / outside <= {TRAIN_P999_VS_OUTSIDE_MAX}"
+            out.append({"target": f"{rate:g} Hz {tel}: p99.9 training / outside <= {TRAIN_P999_VS_OUTSIDE_MAX}"
                                   f" ({trn['answered']} training steps)",
                         "value": v, "limit": TRAIN_P999_VS_OUTSIDE_MAX,
                         "met": v is not None and v <= TRAIN_P999_VS_OUTSIDE_MAX})
         naive = find("naive", rate)
         if naive is not None and rate == 200.0:
             v = ratio(naive["p99_us"], d["p99_us"])
-            out.append({"target": f"200 Hz tel={tel}: naive p99 / dnacd p99 >= {NAIVE_P99_VS_DNACD_MIN}", "value": v,
+            out.append({"target": f"200 Hz {tel}: naive p99 / dnacd p99 >= {NAIVE_P99_VS_DNACD_MIN}", "value": v,
                         "limit": NAIVE_P99_VS_DNACD_MIN, "met": v is not None and v >= NAIVE_P99_VS_DNACD_MIN})
         if rate == 2000.0:
             cuts = sum((d.get("daemon", {}).get("watchdog_cuts") or {}).values())
             ok = (d["answered"] == d["sent"] and d["achieved_rate_hz"] >= 0.99 * rate and cuts == 0)
-            out.append({"target": f"2000 Hz tel={tel}: sustained (all answered, vehicle >= 99% of rate, no cut)",
+            out.append({"target": f"2000 Hz {tel}: sustained (all answered, vehicle >= 99% of rate, no cut)",
                         "value": f"{d['answered']}/{d['sent']} at {d['achieved_rate_hz']:g} Hz, {cuts} cuts",
                         "limit": None, "met": ok})
         if rate == 200.0:
-            out.append({"target": f"200 Hz tel={tel}: CPU <= {CPU_200HZ_MAX_PERCENT}% of one core",
+            out.append({"target": f"200 Hz {tel}: CPU <= {CPU_200HZ_MAX_PERCENT}% of one core",
                         "value": d["cpu_percent"], "limit": CPU_200HZ_MAX_PERCENT,
                         "met": d["cpu_percent"] <= CPU_200HZ_MAX_PERCENT})
     return out
@@ -277,11 +284,15 @@ def cmd_latency(args) -> int:
         try:
             # References first, dnacd between them: one vehicle implementation, one run.
             order = (["echo"] if "echo" in refs else []) + ["dnacd"] + (["naive"] if "naive" in refs else [])
-            for t in order:
+            plan = [(t, None) for t in order]
+            if args.also_switch_interval_us:
+                plan.insert(order.index("dnacd") + 1, ("dnacd", args.also_switch_interval_us))
+            for t, sw in plan:
                 if log:
                     log(f"dnacd bench: {t} at {args.rate:g} Hz for {args.duration:g} s ...")
                 runs.append(run_one(t, args.rate, args.duration, wd, controller=args.controller,
-                                    telemetry=args.telemetry, warmup_s=args.warmup, log=log))
+                                    telemetry=args.telemetry, warmup_s=args.warmup, sched=args.sched,
+                                    switch_interval_us=sw, log=log))
         except BenchError as e:
             print(f"dnacd bench: {e}", file=sys.stderr)
             return 1
@@ -314,7 +325,7 @@ def cmd_sweep(args) -> int:
                     log(f"dnacd bench sweep: {t}{' tel=' + tel if t == 'dnacd' else ''} at {rate:g} Hz ...")
                 try:
                     runs.append(run_one(t, rate, args.duration, wd, controller=args.controller, telemetry=tel,
-                                        warmup_s=args.warmup, log=log))
+                                        warmup_s=args.warmup, sched=args.sched, log=log))
                 except BenchError as e:  # one failed run must not lose the others
                     print(f"dnacd bench: {e}", file=sys.stderr)
                     runs.append({"target": t, "rate_hz": rate, "telemetry": tel if t == "dnacd" else None,

@@ -175,14 +175,32 @@ def _tail(path: Path, n: int = 15) -> str:
         return ""
 
 
+# The daemon launched with a different GIL switch interval (an experiment: the
+# shipped daemon keeps Python's default 5 ms), otherwise exactly `dnacd run`.
+_SWITCH_WRAPPER = ("import sys; sys.setswitchinterval({s!r}); from dnacd.cli import main; "
+                   "sys.exit(main(sys.argv[1:]))")
+
+
 def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, controller: str = "dnac",
             telemetry: str = "off", warmup_s: float = 1.0, fcu_step_ms: int | None = None,
-            log=None) -> dict:
-    """Measure one companion; returns the run's figures (latency in us)."""
+            sched: str = "other", switch_interval_us: float | None = None, log=None) -> dict:
+    """Measure one companion; returns the run's figures (latency in us).
+
+    sched: "other" (default scheduling) or "fifo": the vehicle and the
+    companion run under ``chrt -f 20`` (what systemd/dnacd.service.d/
+    realtime.conf.example sets for the daemon; children inherit it).
+    switch_interval_us: dnacd only, run it with sys.setswitchinterval(us/1e6).
+    """
     if target not in TARGETS:
         raise ValueError(f"target {target!r}: must be one of {', '.join(TARGETS)}")
+    if sched not in ("other", "fifo"):
+        raise ValueError(f"sched {sched!r}: must be other or fifo")
     k = fcu_step_ms or default_fcu_step_ms(rate_hz)
     tag = f"{target}-{rate_hz:g}-{telemetry}" if target == "dnacd" else f"{target}-{rate_hz:g}"
+    if target == "dnacd" and switch_interval_us:
+        tag += f"-sw{switch_interval_us:g}"
+    tag += "-fifo" if sched == "fifo" else ""
+    prefix = ["chrt", "-f", "20"] if sched == "fifo" else []
     wd = workdir / tag
     wd.mkdir(parents=True, exist_ok=True)
     out = wd / "vehicle.npz"
@@ -191,7 +209,7 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
     veh_err = open(wd / "vehicle.stderr", "w")
     comp_err = open(wd / "companion.stderr", "w")
     try:
-        vehicle = subprocess.Popen([py, "-m", "dnacd.bench.vehicle", "--rate", str(rate_hz), "--fcu-step-ms",
+        vehicle = subprocess.Popen(prefix + [py, "-m", "dnacd.bench.vehicle", "--rate", str(rate_hz), "--fcu-step-ms",
                                     str(k), "--out", str(out)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                    stderr=veh_err, text=True, bufsize=1)
         vlines = _Lines(vehicle)
@@ -205,9 +223,11 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
                                                                 telemetry=telemetry, fcu_step_ms=k))
             sock = str(wd / "dnacd.sock")
             cmd = [py, "-m", "dnacd", "run", "--config", str(cfg)]
+            if switch_interval_us:
+                cmd = [py, "-c", _SWITCH_WRAPPER.format(s=switch_interval_us * 1e-6), "run", "--config", str(cfg)]
         else:
             cmd = [py, "-m", f"dnacd.bench.{target}_ref", "--link", link]
-        companion = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=comp_err)
+        companion = subprocess.Popen(prefix + cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=comp_err)
         try:
             vlines.wait_for("BENCH VEHICLE ANSWERING", STARTUP_TIMEOUT_S, vehicle, "bench vehicle")
         except BenchError as e:
@@ -263,7 +283,8 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
     meta = json.loads((wd / "vehicle.json").read_text())
     res = {"target": target, "rate_hz": rate_hz, "fcu_step_ms": k, "duration_s": duration_s,
            "controller": controller if target == "dnacd" else None,
-           "telemetry": telemetry if target == "dnacd" else None}
+           "telemetry": telemetry if target == "dnacd" else None, "sched": sched,
+           "switch_interval_us": switch_interval_us if target == "dnacd" else None}
     res.update(latency_figures(data["latency_ns"]))
     lat_us = data["latency_ns"] / 1000.0
     period_us = 1e6 / rate_hz

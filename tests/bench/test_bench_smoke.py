@@ -48,7 +48,7 @@ def test_latency_smoke_fields(tmp_path):
     text = p.stdout
     assert "p99_us" in text and "dnacd/dnac/tel=off" in text and "vs echo: p50 x" in text
     assert "naive/dnacd: p50 x" in text
-    assert any(c["target"].startswith("200 Hz tel=off: naive p99 / dnacd p99") for c in doc["checks"])
+    assert any(c["target"].startswith("200 Hz dnac/tel=off: naive p99 / dnacd p99") for c in doc["checks"])
     assert any("CPU" in c["target"] for c in doc["checks"])
 
 
