@@ -7,12 +7,12 @@ of ``--scenario`` (default exp1_circle, 30 s), all through ``dnacd.eval.runner``
 (sim_link lockstep + ``dnacd run``), exactly like ``dnacd eval``.
 
 - pid (the autopilot's own roll/pitch attitude gains, controller none):
-  bandwidth scale s on omega_n with the damping ratio kept, P = 1.8 s^2,
-  D = 0.24 s (the vehicle file's P = 1.8, D = 0.24 give omega_n ~ 12 rad/s,
-  zeta ~ 0.8 on the rigid body). "Well damped" is checked, not assumed: a
+  bandwidth scale s on omega_n with the damping ratio kept, P * s^2 and D * s
+  of the vehicle file's gains (tuned there for omega_n ~ 12 rad/s, zeta ~ 0.8
+  on the rigid body), the ``pid_scale`` of dnacd.eval.runner. "Well damped" is checked, not assumed: a
   hover started at 0.2 rad roll (initial condition response, no disturbance);
-  a gain set qualifies when the roll overshoot is <= 10 % of the initial
-  angle (zeta >~ 0.6 for a second-order loop; the motor lag lowers it as the
+  a gain set qualifies when the roll error overshoots zero by <= 10 % of the
+  initial error (zeta >~ 0.6 for a second-order loop; the motor lag lowers it as the
   gain rises).
 - mrac, dmrac: gamma in 0.2, 0.6, 2, 6, 20; dnac: gamma_w in 1, 3, 10, 30, 100.
 
@@ -44,18 +44,20 @@ OVERSHOOT_MAX = 0.10
 STEP_RAD = 0.2
 
 
-def pid_gains(s: float) -> dict:
-    """Autopilot roll/pitch P and D for bandwidth scale s (damping ratio kept)."""
-    p, d = round(1.8 * s * s, 4), round(0.24 * s, 4)
-    return {"roll_p": p, "roll_d": d, "pitch_p": p, "pitch_d": d}
+def pid_gains(s: float, scenario: str) -> dict:
+    raw, _ = runner.scenario_table(scenario, {})
+    return runner.pid_gains(raw, s)
 
 
 def overshoot(out: Path, rec: dict) -> float:
-    """Roll overshoot past zero as a fraction of the initial roll (step test)."""
+    """Overshoot of the roll error (target - true) past zero as a fraction of
+    the initial error (step test). On the error, not the angle: the position
+    loop tilts the target while the vehicle recovers."""
     from sim_link.truth import read_truth
 
     c = read_truth(out / rec["run_dir"] / "truth.csv")
-    return max(0.0, -float(min(c["roll"]))) / STEP_RAD
+    e = c["roll_target"] - c["roll"]
+    return max(0.0, float(max(e))) / STEP_RAD
 
 
 def main(argv=None) -> int:
@@ -70,12 +72,11 @@ def main(argv=None) -> int:
 
     specs, meta = [], []
     for s in PID_SCALES:
-        g = pid_gains(s)
-        v = runner.Variant(f"pid_s{s:g}", "none", scenario={"autopilot": g})
+        v = runner.Variant(f"pid_s{s:g}", "none", pid_scale=s)
         specs.append(runner.RunSpec(a.scenario, v, a.seed, a.duration))
         meta.append(("pid", "scale", s, "track"))
-        step = runner.Variant(f"pid_s{s:g}", "none",
-                              scenario={"autopilot": g, "initial": {"rpy_rad": [STEP_RAD, 0.0, 0.0]}})
+        step = runner.Variant(f"pid_s{s:g}", "none", pid_scale=s,
+                              scenario={"initial": {"rpy_rad": [STEP_RAD, 0.0, 0.0]}})
         specs.append(runner.RunSpec("hover", step, a.seed, 3.0, warmup_s=0.0))
         meta.append(("pid", "scale", s, "step"))
     for name, (key, grid) in GRIDS.items():
@@ -105,7 +106,7 @@ def main(argv=None) -> int:
                 st = by_label.get(("hover", spec.variant.label))
                 ov = overshoot(out, st) if st else math.nan
                 ok = ok and ov <= OVERSHOOT_MAX
-                g = pid_gains(val)
+                g = pid_gains(val, a.scenario)
                 extra = f" (P={g['roll_p']:g} D={g['roll_d']:g}, overshoot {100 * ov:.1f} %)"
             rows.append((r["attitude_l2_deg"], val, ok))
             print(f"  {ctrl:6s} {key}={val:<6g} att_l2={r['attitude_l2_deg']:.3f} pos_l2={r['position_l2_cm']:.1f} cm"
@@ -118,7 +119,7 @@ def main(argv=None) -> int:
     print("\npicks as dnacd eval options:")
     for ctrl, val in picks.items():
         if ctrl == "pid":
-            print(f"  pid_strong: {pid_gains(val)}  (dnacd.eval.runner.PID_STRONG_AUTOPILOT)")
+            print(f"  pid_strong: scale {val:g} = {pid_gains(val, a.scenario)}  (dnacd.eval.runner.PID_STRONG_SCALE)")
         else:
             key = GRIDS[ctrl][0]
             print(f"  --controllers {ctrl}_tuned={ctrl} --set {ctrl}_tuned:controller.{ctrl}.{key}={val:g}")

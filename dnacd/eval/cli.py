@@ -38,6 +38,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "or a daemon config key section.key; LABEL: prefix = that controller label only (repeatable)")
     p.add_argument("--fault", action="append", default=[], metavar="TYPE:START_S:END_S[:k=v,...]",
                    help="sim_link link fault for every run (repeatable), e.g. latency:0:1e9:delay_ms=20")
+    p.add_argument("--experiment", choices=("table", "adapt", "fail", "delay"), default="table",
+                   help="table: the paper's tables (default); adapt: time to adapt after the disturbances switch on; "
+                        "fail: fan speed ramped until tracking is lost; delay: link latency until the augmentation "
+                        "stops helping (docs/eval.md)")
     p.add_argument("--report-only", action="store_true", help="do not fly: rebuild the report from DIR/runs")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
@@ -56,6 +60,10 @@ def main(args: argparse.Namespace) -> int:
         print(f"dnacd eval: --duration {args.duration}: must be > 0", file=sys.stderr)
         return 2
     warmup = runner.DEFAULT_WARMUP_S if args.warmup is None else args.warmup
+    if args.duration is not None and args.duration <= warmup and args.experiment != "adapt":
+        print(f"dnacd eval: --duration {args.duration:g} leaves no metric window after the "
+              f"{warmup:g} s warm-up (--warmup)", file=sys.stderr)
+        return 2
     try:
         variants = runner.make_variants(args.controllers, args.set)
         seeds = list(range(args.first_seed, args.first_seed + args.seeds))
@@ -63,11 +71,24 @@ def main(args: argparse.Namespace) -> int:
                                    warmup_s=warmup, faults=tuple(args.fault))
         runner.scenario_table(args.scenario, {})  # fail fast on a bad scenario
         for v in variants:
-            runner.scenario_table(args.scenario, v.scenario)
+            runner.scenario_table(args.scenario, v.scenario, v.pid_scale)
     except runner.EvalError as e:
         print(f"dnacd eval: {e}", file=sys.stderr)
         return 2
     os.makedirs(args.out, exist_ok=True)
+    if args.experiment != "table":
+        from . import beyond
+
+        fn = getattr(beyond, args.experiment)
+        try:
+            md, errors = fn(args.scenario, variants, seeds, __import__("pathlib").Path(args.out),
+                            duration_s=args.duration, jobs=args.jobs, warmup_s=warmup)
+        except runner.EvalError as e:
+            print(f"dnacd eval: {e}", file=sys.stderr)
+            return 2
+        print(md.read_text())
+        print(f"wrote {md}")
+        return 1 if errors else 0
     errors = []
     if not args.report_only:
         _, errors = runner.run_campaign(specs, args.out, jobs=args.jobs, progress=not args.quiet)

@@ -70,13 +70,15 @@ TRAINER_TIMEOUT_S = 60.0
 LOCKSTEP_TIMEOUT_MS = 90000.0
 
 # The stronger PID baseline ``pid_strong``: the autopilot's own roll/pitch
-# attitude gains raised (scenario [autopilot] override), chosen by the sweep in
-# bench/eval_sweep.py (docs/eval.md, "Baseline gains").
-PID_STRONG_AUTOPILOT = {"roll_p": 4.05, "roll_d": 0.36, "pitch_p": 4.05, "pitch_d": 0.36}
+# attitude gains raised by a bandwidth scale s with the damping ratio kept
+# (P * s^2, D * s of the vehicle file's gains; a scenario [autopilot]
+# override), s chosen by the sweep in bench/eval_sweep.py (docs/eval.md,
+# "Baseline gains").
+PID_STRONG_SCALE = 1.5
 
-# The controller names the daemon knows for evaluation labels that are not names.
+# Evaluation labels that are not controller names.
 BUILTIN_VARIANTS: dict[str, dict] = {
-    "pid_strong": {"controller": "none", "scenario": {"autopilot": PID_STRONG_AUTOPILOT}},
+    "pid_strong": {"controller": "none", "pid_scale": PID_STRONG_SCALE},
 }
 
 DEFAULT_WARMUP_S = 5.0
@@ -93,7 +95,9 @@ class Variant:
     params: the ``[controller.<controller>]`` table; daemon: extra daemon config
     sections {section: {key: value}}; scenario: nested overrides merged into the
     scenario's TOML table (``{"autopilot": {"roll_p": 4.0}}``; list items by
-    index: ``{"disturbance": {"0": {"outlet_speed_mps": 10}}}``).
+    index: ``{"disturbance": {"0": {"outlet_speed_mps": 10}}}``); pid_scale:
+    the autopilot's roll/pitch attitude gains scaled (P * s^2, D * s), applied
+    before the scenario overrides.
     """
 
     label: str
@@ -101,6 +105,7 @@ class Variant:
     params: dict = field(default_factory=dict)
     daemon: dict = field(default_factory=dict)
     scenario: dict = field(default_factory=dict)
+    pid_scale: float | None = None
 
 
 @dataclass
@@ -118,6 +123,8 @@ class RunSpec:
     def key(self) -> str:
         """Stable hash of everything that determines the run's outcome."""
         d = asdict(self)
+        if d["variant"]["pid_scale"] is None:
+            del d["variant"]["pid_scale"]
         d["faults"] = list(self.faults)
         d["eval"] = [EVAL_DAEMON_CONFIG, TRAINER_TIMEOUT_S, LOCKSTEP_TIMEOUT_MS]  # the harness too
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -189,7 +196,7 @@ def make_variants(controllers: str | list[str], sets: list[str] = ()) -> list[Va
             name = label
         b = BUILTIN_VARIANTS.get(name)
         if b is not None:
-            v = Variant(label, b["controller"], scenario=copy.deepcopy(b.get("scenario", {})))
+            v = Variant(label, b["controller"], pid_scale=b.get("pid_scale"))
         elif name in CONTROLLER_NAMES:
             v = Variant(label, name)
         else:
@@ -273,9 +280,22 @@ def _merge(base, over, where: str):
     return over
 
 
-def scenario_table(scenario: str, overrides: dict) -> tuple[dict, dict]:
-    """(raw scenario table with overrides merged, its trajectory table).
-    Validated by sim_link's own parser; raises EvalError with its message."""
+def pid_gains(raw: dict, scale: float) -> dict:
+    """Roll/pitch attitude P and D of the scenario's autopilot (vehicle file +
+    scenario [autopilot]) scaled in bandwidth: P * scale^2, D * scale."""
+    from sim_link.physics import VehicleError, load_vehicle
+
+    try:
+        base = {**load_vehicle(raw.get("vehicle", "quad_companion")).autopilot, **raw.get("autopilot", {})}
+    except VehicleError as e:
+        raise EvalError(str(e)) from None
+    return {f"{ax}_{g}": round(float(base[f"{ax}_{g}"]) * scale ** (2 if g == "p" else 1), 6)
+            for ax in ("roll", "pitch") for g in ("p", "d")}
+
+
+def scenario_table(scenario: str, overrides: dict, pid_scale: float | None = None) -> tuple[dict, dict]:
+    """(raw scenario table with pid_scale and overrides merged, its trajectory
+    table). Validated by sim_link's own parser; raises EvalError with its message."""
     from sim_link.scenario import ScenarioError, parse_scenario, resolve_path
 
     try:
@@ -284,6 +304,8 @@ def scenario_table(scenario: str, overrides: dict) -> tuple[dict, dict]:
     except (ScenarioError, OSError, tomllib.TOMLDecodeError) as e:
         raise EvalError(f"--scenario {scenario!r}: {e}") from None
     raw.setdefault("name", path.stem)
+    if pid_scale is not None:
+        raw = _merge(raw, {"autopilot": pid_gains(raw, pid_scale)}, "scenario")
     raw = _merge(raw, overrides, "scenario")
     try:
         parse_scenario(copy.deepcopy(raw), str(path))
@@ -382,7 +404,7 @@ def run_one(spec: RunSpec, out: str | Path, *, wall_timeout_s: float | None = No
     if rdir.exists():
         shutil.rmtree(rdir)
     rdir.mkdir(parents=True)
-    raw, traj = scenario_table(spec.scenario, spec.variant.scenario)
+    raw, traj = scenario_table(spec.scenario, spec.variant.scenario, spec.variant.pid_scale)
     duration = float(spec.duration_s if spec.duration_s is not None else raw.get("duration_s", 60.0))
     (rdir / "scenario.toml").write_text(to_toml(raw))
     if wall_timeout_s is None:
@@ -462,6 +484,8 @@ def run_one(spec: RunSpec, out: str | Path, *, wall_timeout_s: float | None = No
         "daemon_latency_us": fin.get("loop", {}).get("latency_us"),
         "wall_s": round(wall, 2),
         "params": spec.variant.params, "scenario_overrides": spec.variant.scenario,
+        "pid_scale": spec.variant.pid_scale, "autopilot_gains": pid_gains(raw, 1.0),
+        "vehicle_sha256": _vehicle_sha(raw),
         "daemon_overrides": spec.variant.daemon, "faults": list(spec.faults),
         "run_dir": str(rdir.relative_to(Path(out))), "spec_key": spec.key(), "ok": True,
     }
@@ -469,6 +493,18 @@ def run_one(spec: RunSpec, out: str | Path, *, wall_timeout_s: float | None = No
     tmp_p.write_text(json.dumps(rec, indent=1, default=_jsonable))
     os.replace(tmp_p, rdir / "metrics.json")
     return rec
+
+
+def _vehicle_sha(raw: dict) -> str:
+    """sha256 of the vehicle file flown (a report can tell mixed versions apart)."""
+    from sim_link.physics import VEHICLES_DIR
+
+    name = raw.get("vehicle", "quad_companion")
+    p = Path(name) if name.endswith(".toml") else VEHICLES_DIR / f"{name}.toml"
+    try:
+        return hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+    except OSError:
+        return ""
 
 
 def _jsonable(v):

@@ -16,7 +16,13 @@ def test_variants_and_sets():
     assert by["dnac"].params == {}
     assert by["none"].daemon == {"controller": {"authority": 0.25}}
     assert by["pid_strong"].controller == "none"
-    assert by["pid_strong"].scenario["autopilot"] == runner.PID_STRONG_AUTOPILOT
+    assert by["pid_strong"].pid_scale == runner.PID_STRONG_SCALE
+    raw, _ = runner.scenario_table("exp1_circle", {}, 2.0)
+    base, _ = runner.scenario_table("exp1_circle", {})
+    from sim_link.physics import load_vehicle
+    ap = load_vehicle("quad_companion").autopilot
+    assert raw["autopilot"]["roll_p"] == pytest.approx(4 * ap["roll_p"]) and raw["autopilot"]["pitch_d"] == pytest.approx(2 * ap["pitch_d"])
+    assert "autopilot" not in base or "roll_p" not in base["autopilot"]
     assert by["none"].scenario == {"disturbance": {"0": {"outlet_speed_mps": 10}}}
     with pytest.raises(runner.EvalError, match="label 'x'"):
         runner.make_variants("dnac", ["x:controller.dnac.K=1"])
