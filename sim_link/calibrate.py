@@ -29,7 +29,7 @@ import time
 import numpy as np
 
 from sim_link.core import Sim
-from sim_link.scenario import load_scenario
+from sim_link.scenario import ScenarioError, load_scenario
 
 TICK_HZ = 250
 
@@ -124,6 +124,12 @@ def main(args: argparse.Namespace) -> int:
             "pos_l2_cm", "vel_l2_cm_s", "radius_min_m", "radius_max_m"]
     if not args.json:
         print(f"{'scenario':20s} {'wall_s':>6s} " + " ".join(f"{c:>15s}" for c in cols))
+    try:
+        for name in args.scenarios:
+            load_scenario(name)
+    except ScenarioError as exc:
+        print(f"calibrate: {exc}", file=sys.stderr)
+        return 2
     runs = [(n, False) for n in args.scenarios] + ([(n, True) for n in args.scenarios] if args.oracle else [])
     for name, oracle in runs:
         t0 = time.perf_counter()
