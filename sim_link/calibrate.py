@@ -119,17 +119,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    results = {}
-    cols = ["att_l2_deg", "sigma_roll_deg", "sigma_pitch_deg", "bias_roll_deg", "bias_pitch_deg",
-            "pos_l2_cm", "vel_l2_cm_s", "radius_min_m", "radius_max_m"]
-    if not args.json:
-        print(f"{'scenario':20s} {'wall_s':>6s} " + " ".join(f"{c:>15s}" for c in cols))
     try:
         for name in args.scenarios:
             load_scenario(name)
     except ScenarioError as exc:
         print(f"calibrate: {exc}", file=sys.stderr)
         return 2
+    results = {}
+    cols = ["att_l2_deg", "sigma_roll_deg", "sigma_pitch_deg", "bias_roll_deg", "bias_pitch_deg",
+            "pos_l2_cm", "vel_l2_cm_s", "radius_min_m", "radius_max_m"]
+    if not args.json:
+        print(f"{'scenario':20s} {'wall_s':>6s} " + " ".join(f"{c:>15s}" for c in cols))
     runs = [(n, False) for n in args.scenarios] + ([(n, True) for n in args.scenarios] if args.oracle else [])
     for name, oracle in runs:
         t0 = time.perf_counter()
