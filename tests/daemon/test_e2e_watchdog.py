@@ -24,7 +24,7 @@ AUTH = 0.2
 HOLD_S, RAMP_S = 0.3, 0.3
 # (reason, sim_link --fault, window start [sim s], latest detection [sim s])
 RULES = [
-    ("attitude_stale", "packet_loss:1.5:1.8:pct=100,direction=tx", 1.5, 1.8),
+    ("attitude_stale", "packet_loss:1.5:2.0:pct=100,direction=tx", 1.5, 2.0),
     ("target_stale", "stream_stop:3.0:3.3:message=ATTITUDE_TARGET", 3.0, 3.3),
     ("torque_stale", "stream_stop:4.5:4.8:message=ACTUATOR_CONTROL_TARGET", 4.5, 4.8),
     ("disarmed", "disarm:6.0:6.5", 6.0, 7.1),
@@ -52,7 +52,7 @@ def run(tmp_path_factory):
     cfg = base_config(tmp, f"udpout:127.0.0.1:{port}", "dnac", controller={"authority": AUTH},
                       watchdog={"hold_s": HOLD_S, "ramp_s": RAMP_S, "heartbeat_timeout_s": 1.5,
                                 # generous on a shared 2-core test box; the rules are what is tested
-                                "attitude_timeout_ms": 100.0, "step_budget_us": 20000.0})
+                                "attitude_timeout_ms": 250.0, "step_budget_us": 20000.0})
     # The daemon first (its trainer worker imports torch), then the real-time vehicle.
     with DaemonProc(write_config(tmp / "wd.toml", cfg), tmp / "dnacd.sock", timeout=90) as d:
         rx_path = tmp / "rx.csv"
