@@ -120,18 +120,18 @@ def test_bad_values(tmp_path, field, value, counter):
     assert not [r for r in offsets_after(res.rows, FAULT_AT + 0.06) if r["sim_t_s"] < 2.0 + HOLD_S - 0.01]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "daemon bug: _on_attitude calls wd.reboot() then wd.attitude(), which clears fcu_reboot "
-    "before evaluate(): no cut on an FCU reboot, offsets continue at full authority on the new "
-    "clock (the vehicle sees a step). Fix: self._decide(now) right after wd.reboot()."))
 def test_autopilot_reboot(tmp_path):
     res = Row(tmp_path, faults=[f"reboot:{FAULT_AT}:2.0"]).run()
     common(res, recovered_after=2.0 + HOLD_S)
     assert res.status["vehicle"]["reboots"] == 1, res.status["vehicle"]
-    delays = reached(res, "fcu_reboot")
-    # The cut answers the first ATTITUDE of the new boot: FCU time near 0.
-    assert cuts_of(res.status, "fcu_reboot")[0]["t_fcu_us"] < 100_000
-    assert delays
+    assert res.status["watchdog"]["triggers"].get("fcu_reboot") == 1, res.status["watchdog"]
+    cuts = cuts_of(res.status, "fcu_reboot")
+    if cuts:  # the reboot cut an engaged daemon: its zero answers the new boot's first ATTITUDE
+        reached(res, "fcu_reboot")
+        assert cuts[0]["t_fcu_us"] <= 500_000 + PERIOD_US, cuts  # FCU clock restarted at sim 1.5 s
+    # (else the 0.5 s boot silence had already cut it as attitude_stale)
+    # Either way: no non-zero offset from the reboot until the new clock was held clear.
+    assert not [r for r in offsets_after(res.rows, FAULT_AT + 0.01) if r["sim_t_s"] < 2.0 + HOLD_S - 0.01]
 
 
 @pytest.mark.parametrize("message,reason", [("ATTITUDE_TARGET", "target_stale"),
