@@ -43,7 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     q.add_argument("--rates", default=",".join(f"{r:g}" for r in SWEEP_RATES), metavar="LIST",
                    help="comma-separated rates [Hz] (default %(default)s)")
     q.add_argument("--naive-rates", default="200", metavar="LIST",
-                   help="rates at which the naive reference runs too (default 200; 'all' = every rate)")
+                   help="rates at which the naive reference runs too (default 200; 'all' = every rate, 'none')")
     q.add_argument("--controller", default="dnac", metavar="NAME", help="daemon controller (default dnac)")
     _common(q)
     q.set_defaults(bench_func=cmd_sweep)
@@ -58,8 +58,10 @@ def _common(q: argparse.ArgumentParser) -> None:
     q.add_argument("--warmup", type=float, default=1.0, metavar="S",
                    help="seconds of steady answers before the window (default 1)")
     q.add_argument("--keep", metavar="DIR", help="keep the run directories (configs, logs, arrays) here")
-    q.add_argument("--sched", default="other", choices=("other", "fifo"),
-                   help="fifo: vehicle and companions under chrt -f 20, like the realtime drop-in (default other)")
+    q.add_argument("--sched", default="other", choices=("other", "fifo", "fifo-main"),
+                   help="fifo: vehicle and companions under chrt -f 20, like the realtime drop-in; fifo-main: "
+                        "the same but the companion's child processes (trainer worker) back to SCHED_OTHER "
+                        "(default other)")
     q.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -146,7 +148,8 @@ def _label(r: dict) -> str:
         s = f"dnacd/{r['controller']}/tel={r['telemetry']}"
         if r.get("switch_interval_us"):
             s += f"/sw={r['switch_interval_us']:g}us"
-    return s + ("/fifo" if r.get("sched") == "fifo" else "")
+    sched = r.get("sched") or "other"
+    return s + ("" if sched == "other" else "/" + sched)
 
 
 def _fmt(v, width: int, prec: int = 1) -> str:
@@ -231,12 +234,14 @@ def _print_runs(runs: list[dict]) -> None:
           "cpu_% of one core (companion + children); trn/out_p999: dnacd steps during / outside training cycles")
     by_rate: dict = {}
     for r in runs:
-        by_rate.setdefault(r["rate_hz"], {})[_label(r)] = r
+        by_rate.setdefault(r["rate_hz"], []).append(r)
     for rate, rs in by_rate.items():
-        echo, naive = rs.get("echo"), rs.get("naive")
-        for name, d in rs.items():
-            if not name.startswith("dnacd"):
+        echo = next((r for r in rs if r["target"] == "echo"), None)
+        naive = next((r for r in rs if r["target"] == "naive"), None)
+        for d in rs:
+            if d["target"] != "dnacd":
                 continue
+            name = _label(d)
             parts = []
             if echo is not None:
                 parts.append(f"vs echo: p50 x{ratio(d['p50_us'], echo['p50_us'])}, p99 x{ratio(d['p99_us'], echo['p99_us'])}"
@@ -311,7 +316,8 @@ def cmd_sweep(args) -> int:
 
     _check_args(args)
     rates = _rates(args.rates, "--rates")
-    naive_rates = rates if args.naive_rates == "all" else _rates(args.naive_rates, "--naive-rates")
+    naive_rates = (rates if args.naive_rates == "all" else
+                   [] if args.naive_rates == "none" else _rates(args.naive_rates, "--naive-rates"))
     log = _progress(args)
     machine = _machine()
     runs = []

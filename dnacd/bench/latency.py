@@ -147,6 +147,36 @@ def rss_mb(pid: int) -> tuple[float, float]:
     return own, total
 
 
+SCHEDS = ("other", "fifo", "fifo-main")
+
+
+def demote_helpers(pid: int) -> int:
+    """SCHED_OTHER for every thread of pid's child processes; returns how
+    many threads were changed."""
+    import psutil
+
+    n = 0
+    other = os.sched_param(0)
+    try:
+        kids = psutil.Process(pid).children(recursive=True)
+    except psutil.Error:
+        kids = []
+    for proc_pid, keep_main in [(k.pid, False) for k in kids]:
+        try:
+            tids = [int(t) for t in os.listdir(f"/proc/{proc_pid}/task")]
+        except OSError:
+            continue
+        for tid in tids:
+            if keep_main and tid == proc_pid:
+                continue
+            try:
+                os.sched_setscheduler(tid, os.SCHED_OTHER, other)
+                n += 1
+            except OSError:
+                pass
+    return n
+
+
 def _status(sock: str) -> dict | None:
     from dnacd.ctlsock import request
 
@@ -188,19 +218,23 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
 
     sched: "other" (default scheduling) or "fifo": the vehicle and the
     companion run under ``chrt -f 20`` (what systemd/dnacd.service.d/
-    realtime.conf.example sets for the daemon; children inherit it).
+    realtime.conf.example sets for the daemon; children inherit it); "fifo-main":
+    the same, then the companion's child processes (the trainer worker) are put
+    back to SCHED_OTHER (an experiment). Threads of the companion itself stay:
+    a demoted thread holding the GIL would stall the realtime loop (measured:
+    priority inversion, p99 ~90 ms with telemetry on).
     switch_interval_us: dnacd only, run it with sys.setswitchinterval(us/1e6).
     """
     if target not in TARGETS:
         raise ValueError(f"target {target!r}: must be one of {', '.join(TARGETS)}")
-    if sched not in ("other", "fifo"):
-        raise ValueError(f"sched {sched!r}: must be other or fifo")
+    if sched not in SCHEDS:
+        raise ValueError(f"sched {sched!r}: must be one of {', '.join(SCHEDS)}")
     k = fcu_step_ms or default_fcu_step_ms(rate_hz)
     tag = f"{target}-{rate_hz:g}-{telemetry}" if target == "dnacd" else f"{target}-{rate_hz:g}"
     if target == "dnacd" and switch_interval_us:
         tag += f"-sw{switch_interval_us:g}"
-    tag += "-fifo" if sched == "fifo" else ""
-    prefix = ["chrt", "-f", "20"] if sched == "fifo" else []
+    tag += "" if sched == "other" else "-" + sched
+    prefix = ["chrt", "-f", "20"] if sched != "other" else []
     wd = workdir / tag
     wd.mkdir(parents=True, exist_ok=True)
     out = wd / "vehicle.npz"
@@ -243,6 +277,8 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
                     raise BenchError(f"{tag}: the daemon's watchdog did not engage "
                                      f"(status {st and st['watchdog']}); stderr:\n{_tail(wd / 'companion.stderr')}")
                 time.sleep(0.1)
+        if sched == "fifo-main":
+            demote_helpers(companion.pid)
         time.sleep(warmup_s)
         seen: dict = {}
         c0 = cpu_snapshot(companion.pid)
