@@ -48,6 +48,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     _common(q)
     q.set_defaults(bench_func=cmd_sweep)
 
+    q = sub.add_parser("hotpath", help="CPU per control tick of the daemon's receive path vs echo, offline, "
+                                       "with a profile by module")
+    q.add_argument("--ticks", type=int, default=10000, metavar="N", help="ticks fed (default 10000)")
+    q.add_argument("--controller", default="dnac", metavar="NAME", help="controller (default dnac)")
+    q.set_defaults(bench_func=cmd_hotpath)
+
     q = sub.add_parser("step", help="each controller's step time alone (bench/controller_step.py)")
     q.add_argument("--steps", type=int, default=20000, metavar="N", help="steps per controller (default 20000)")
     q.set_defaults(bench_func=cmd_step)
@@ -347,6 +353,16 @@ def cmd_sweep(args) -> int:
     _print_checks(cs)
     _write_json(args.json, {"command": "sweep", "machine": machine, "runs": runs, "checks": cs})
     return 0 if len(ok) == len(runs) else 1
+
+
+def cmd_hotpath(args) -> int:
+    from dnacd.control import CONTROLLER_NAMES
+
+    if args.controller not in CONTROLLER_NAMES:
+        raise ValueError(f"--controller {args.controller!r}: must be one of {', '.join(CONTROLLER_NAMES)}")
+    from .hotpath import main as hotpath_main
+
+    return hotpath_main(args)
 
 
 def controller_step_script() -> Path | None:

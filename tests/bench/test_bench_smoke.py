@@ -63,3 +63,14 @@ def test_bad_arguments_are_named(argv, needle):
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2
     assert needle in p.stderr
+
+
+def test_hotpath_runs_the_real_daemon_path():
+    p = subprocess.run([sys.executable, "-m", "dnacd", "bench", "hotpath", "--ticks", "1000",
+                        "--controller", "dnac_outer"], cwd=str(REPO), capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "echo reference path" in p.stdout and "daemon, controller dnac_outer" in p.stdout
+    assert "(1000 offsets sent)" in p.stdout  # every fed ATTITUDE produced an offset (watchdog engaged)
+    shares = [float(line.split("%")[0]) for line in p.stdout.splitlines() if line.strip().endswith(
+        ("parse/encode", "controller", "watchdog", "rates)", "stats)", "glue", "math)"))]
+    assert len(shares) == 7 and abs(sum(shares) - 100.0) < 1.0
