@@ -259,6 +259,9 @@ def _print_runs(runs: list[dict]) -> None:
             if trn:
                 parts.append(f"training p99.9/outside p99.9 x{ratio(trn.get('p999_us'), out.get('p999_us'))} "
                              f"({trn.get('answered', 0)} steps in {d.get('training_windows', 0)} cycles)")
+            if "cpu_main_percent" in d:
+                parts.append(f"cpu {d['cpu_percent']}% = daemon {d['cpu_main_percent']}% + trainer "
+                             f"{round(d['cpu_percent'] - d['cpu_main_percent'], 1)}%")
             dd = d.get("daemon")
             if dd:
                 parts.append(f"watchdog cuts {dd['watchdog_cuts'] or 0}, overruns {dd['overruns']}")

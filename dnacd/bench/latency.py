@@ -330,6 +330,8 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
     res["vehicle_late_ticks"] = meta["late_ticks"]
     res["vehicle_slips"] = meta["slips"]
     res["cpu_percent"] = round(100.0 * sum(c1[p] - c0.get(p, 0.0) for p in c1) / (w1 - w0), 1)
+    main_pid = companion.pid
+    res["cpu_main_percent"] = round(100.0 * (c1.get(main_pid, 0.0) - c0.get(main_pid, 0.0)) / (w1 - w0), 1)
     res["rss_mb"] = round(total_mb, 1)
     res["rss_main_mb"] = round(own_mb, 1)
     if target == "dnacd":
