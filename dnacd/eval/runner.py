@@ -82,6 +82,7 @@ BUILTIN_VARIANTS: dict[str, dict] = {
 }
 
 DEFAULT_WARMUP_S = 5.0
+STALL_S = 120.0  # wall seconds without a daemon control step before a run is failed
 
 
 class EvalError(ValueError):
@@ -435,6 +436,7 @@ def run_one(spec: RunSpec, out: str | Path, *, wall_timeout_s: float | None = No
         th = threading.Thread(target=lambda: out_lines.extend(sim.stdout), daemon=True)
         th.start()
         deadline = t0 + wall_timeout_s
+        last_steps, last_change = -1, time.monotonic()
         while sim.poll() is None:
             if dnacd.poll() is not None:
                 raise EvalError(f"dnacd exited early (rc {dnacd.returncode}): {_tail(rdir / 'dnacd.stderr')}")
@@ -443,6 +445,14 @@ def run_one(spec: RunSpec, out: str | Path, *, wall_timeout_s: float | None = No
             s = _status(sock)
             if s is not None and sim.poll() is None:
                 status = s
+                steps = s.get("loop", {}).get("steps", 0)
+                if steps != last_steps:
+                    last_steps, last_change = steps, time.monotonic()
+            if time.monotonic() - last_change > STALL_S:
+                # The loop is not advancing (e.g. the daemon stopped answering and the
+                # vehicle waits a lockstep timeout per tick): fail now, not in an hour.
+                raise EvalError(f"no control step for {STALL_S:.0f} s (daemon at {last_steps} steps): "
+                                f"{_tail(rdir / 'dnacd.stderr')}")
             time.sleep(0.5)
         th.join(5.0)
         if sim.returncode != 0:
