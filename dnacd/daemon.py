@@ -27,7 +27,7 @@ from .config import Config, ConfigError
 from .link.codec import Codec
 from .link.endpoint import parse_endpoint
 from .link.stats import LinkStats
-from .state import INVALID, OUT_OF_ORDER, REBOOT, VehicleState
+from .state import INVALID, OUT_OF_ORDER, REBOOT, VehicleState, euler_to_quat
 from .watchdog import CUT, ENGAGED, Watchdog, WatchdogParams
 
 log = logging.getLogger("dnacd.daemon")
@@ -153,6 +153,8 @@ class Daemon:
         self._hb_mono: float | None = None
         self._ap_armed = False
         self._tel_on = False
+        self._tel_cycles = 0
+        self._stopping = False
         self._last_u = np.zeros(2)
         self._exit_code = 0
         # FCU-time windows [t_start_us, t_end_us|None] of the last training cycles
@@ -342,6 +344,10 @@ class Daemon:
 
     async def _shutdown(self) -> None:
         self.phase = "stopping"
+        # From here on nothing but zeros leaves: the receive callback may still run
+        # while the control socket closes, and must not send a fresh offset after
+        # the final zeros (the vehicle would hold it until its offset timeout).
+        self._stopping = True
         if self.notifier is not None:
             try:
                 self.notifier.stopping()
@@ -412,6 +418,15 @@ class Daemon:
             h = {"trainer_alive": False}
             log.debug("controller.health() failed: %s", e)
         self.wd.trainer(h)
+        if self._tel_on:
+            cycles = h.get("trainer_cycles", 0)
+            if cycles > self._tel_cycles:
+                self._tel_cycles = cycles
+                try:
+                    loss = self.controller.snapshot().get("last_loss", float("nan"))
+                    self.telemetry.training(self.vstate.t_us or 0, cycles, loss)
+                except Exception as e:
+                    log.debug("telemetry training failed: %s", e)
 
     # -- watchdog decisions -------------------------------------------------------------
     def _decide(self, now: float) -> None:
@@ -503,7 +518,9 @@ class Daemon:
                 elif mid == MSG_LOCAL_POSITION_NED:
                     self._count(m)
                     if self._tel_on:
-                        self.telemetry.pose(m.time_boot_ms * 1000, (m.x, m.y, m.z), (m.vx, m.vy, m.vz), None)
+                        vs = self.vstate
+                        self.telemetry.pose(m.time_boot_ms * 1000, (m.x, m.y, m.z), (m.vx, m.vy, m.vz),
+                                            euler_to_quat(vs.x[0], vs.x[1], vs.yaw))
                 else:
                     self._count(m)
             except Exception:
@@ -518,6 +535,8 @@ class Daemon:
     def _on_attitude(self, m, t_ns: int) -> None:
         """One control step (runs in the receive callback)."""
         self._count(m, MSG_ATTITUDE, m.time_boot_ms)
+        if self._stopping:
+            return
         vs = self.vstate
         wd = self.wd
         r = vs.on_attitude(m.time_boot_ms, m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed)
@@ -583,10 +602,10 @@ class Daemon:
     def _telemetry_step(self, t_us: int, a: float) -> None:
         try:
             snap = self.controller.snapshot()
-            f_hat = (snap.get("f_hat_roll", 0.0), snap.get("f_hat_pitch", 0.0))
+            # Controllers without a model (none) have no f_hat: log nothing, not fake zeros.
+            f_hat = (snap["f_hat_roll"], snap["f_hat_pitch"]) if "f_hat_roll" in snap else None
             vs = self.vstate
-            self.telemetry.step(t_us, vs.x, vs.x_d, self._last_u, vs.u_total, f_hat,
-                                snap.get("w_norm", 0.0), a)
+            self.telemetry.step(t_us, vs.x, vs.x_d, self._last_u, vs.u_total, f_hat, snap.get("w_norm"), a)
         except Exception as e:
             log.warning("telemetry step failed, telemetry off: %s", e)
             self._tel_on = False
@@ -594,6 +613,8 @@ class Daemon:
     # -- send path ------------------------------------------------------------------------
     def _send_offset(self, t_us: int, u0: float, u1: float, *, zero: bool) -> None:
         """SET_ACTUATOR_CONTROL_TARGET per the offset contract (controls[2..7] = 0)."""
+        if self._stopping and not zero:
+            return
         # Final guard: never send more than the configured authority, never NaN.
         lim = self.authority_limit
         if not (-lim <= u0 <= lim):

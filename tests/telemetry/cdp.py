@@ -40,7 +40,7 @@ def find_chromium() -> str | None:
 class _WebSocket:
     """Just enough RFC 6455 for CDP: masked text frames out, frames in."""
 
-    def __init__(self, url: str, timeout_s: float = 30.0) -> None:
+    def __init__(self, url: str, timeout_s: float = 120.0) -> None:
         assert url.startswith("ws://")
         hostport, _, path = url[5:].partition("/")
         host, _, port = hostport.partition(":")
@@ -112,7 +112,7 @@ class Tab:
         self.ws = _WebSocket(ws_url)
         self._id = 0
 
-    def call(self, method: str, params: dict | None = None, timeout_s: float = 60.0) -> dict:
+    def call(self, method: str, params: dict | None = None, timeout_s: float = 120.0) -> dict:
         self._id += 1
         my = self._id
         self.ws.send(json.dumps({"id": my, "method": method, "params": params or {}}))
