@@ -407,6 +407,7 @@ def format_status(st: dict) -> str:
         f"controller {st.get('controller', '-')}",
         f"watchdog:    {wd.get('state', '-')}   authority {_num(wd.get('authority'), '{:.2f}')}   "
         f"last cut {wd.get('last_cut_reason') or 'none'}"
+        + (f" ({wd['operator_note']})" if wd.get("operator_note") else "")
         + (f"   cuts {', '.join(f'{k}={v}' for k, v in sorted(cuts.items()))}" if cuts else ""),
         f"link:        {link.get('endpoint', '-')}   "
         f"{'connected' if link.get('connected') else 'NOT connected'}   "

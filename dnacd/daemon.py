@@ -155,6 +155,7 @@ class Daemon:
         self._tel_on = False
         self._tel_cycles = 0
         self._stopping = False
+        self._operator_note: str | None = None  # the text given with `dnacd cut --reason`
         self._last_u = np.zeros(2)
         self._exit_code = 0
         # FCU-time windows [t_start_us, t_end_us|None] of the last training cycles
@@ -229,7 +230,7 @@ class Daemon:
             "state": self.phase,
             "uptime_s": round(now - self._started_mono, 3),
             "controller": ctrl.name if ctrl is not None else self.cfg.controller.name,
-            "watchdog": dict(self.wd.status(), history=list(self.cut_log)),
+            "watchdog": dict(self.wd.status(), history=list(self.cut_log), operator_note=self._operator_note),
             "link": link,
             "loop": {"steps": self.steps,
                      "latency_us": {"p50": round(p50, 1), "p99": round(p99, 1),
@@ -261,12 +262,14 @@ class Daemon:
     def operator_cut(self, reason: str = "operator") -> None:
         """Cut the augmentation until operator_resume() (reason is logged)."""
         log.warning("operator cut requested (%s)", reason)
+        self._operator_note = str(reason)[:200]
         self.wd.operator_cut()
         self._decide(time.monotonic())
 
     def operator_resume(self) -> None:
         """Allow re-engagement (after the hold time and the ramp)."""
         log.info("operator resume requested")
+        self._operator_note = None
         self.wd.operator_resume()
 
     def request_stop(self) -> None:

@@ -70,12 +70,14 @@ def test_start_status_cut_resume_stop(windy_sim, tmp_path):
         assert st["watchdog"]["authority"] == 0.0
         assert st["watchdog"]["last_cut_reason"] == "operator"
         assert st["watchdog"]["cuts"].get("operator") == 1
+        assert st["watchdog"]["operator_note"] == "field test"
         human = dnacd("status", "--socket", sock).stdout
-        assert "cut" in human and "last cut operator" in human
+        assert "cut" in human and "last cut operator (field test)" in human
 
         assert dnacd("resume", "--socket", sock).returncode == 0
         st = _wait(sock, lambda s: s["watchdog"]["state"] != "cut")
         assert st["watchdog"]["state"] in ("ramping", "engaged")
+        assert st["watchdog"]["operator_note"] is None
     finally:
         stopped = dnacd("stop", "--socket", sock, "--timeout", "20")
     assert stopped.returncode == 0, stopped.stderr
