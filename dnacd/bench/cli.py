@@ -33,8 +33,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     q.add_argument("--telemetry", default="off", choices=("off", "save"),
                    help="daemon telemetry: off, or save to a temporary .rrd (default off)")
     q.add_argument("--controller", default="dnac", metavar="NAME", help="daemon controller (default dnac)")
-    q.add_argument("--also-switch-interval-us", type=float, default=None, metavar="US",
-                   help="experiment: measure dnacd a second time, launched with sys.setswitchinterval(US)")
+    q.add_argument("--variant", action="append", default=[], metavar="NAME:KEY=VALUE[,KEY=VALUE]",
+                   help="experiment (repeatable): measure dnacd once more with these config overrides "
+                        "(section.key=value, TOML values) and/or switch_interval_us=US (the daemon launched "
+                        "with sys.setswitchinterval); e.g. tel100:telemetry.rate_hz=100")
     _common(q)
     q.set_defaults(bench_func=cmd_latency)
 
@@ -110,6 +112,36 @@ def _refs(text: str) -> list[str]:
     return refs
 
 
+def parse_variant(text: str) -> tuple[str, dict, float | None]:
+    """'NAME:section.key=value,...' -> (NAME, {section: {key: value}}, switch_interval_us)."""
+    import tomllib
+
+    name, sep, rest = text.partition(":")
+    if not sep or not name.strip() or not rest.strip():
+        raise ValueError(f"--variant {text!r}: expected NAME:KEY=VALUE[,KEY=VALUE]")
+    overrides: dict = {}
+    switch = None
+    for item in rest.split(","):
+        key, eq, value = item.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise ValueError(f"--variant {text!r}: {item!r} is not KEY=VALUE")
+        try:
+            v = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            v = value.strip()  # a bare word: a string
+        if key == "switch_interval_us":
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v <= 0:
+                raise ValueError(f"--variant {text!r}: switch_interval_us={value!r} must be a number > 0")
+            switch = float(v)
+            continue
+        sec, dot, k = key.partition(".")
+        if not dot or not sec or not k:
+            raise ValueError(f"--variant {text!r}: key {key!r} must be section.key (e.g. telemetry.rate_hz)")
+        overrides.setdefault(sec, {})[k] = v
+    return name.strip(), overrides, switch
+
+
 def _check_args(args) -> None:
     if not (args.duration > 0):
         raise ValueError(f"--duration {args.duration}: must be > 0 s")
@@ -152,8 +184,8 @@ def _label(r: dict) -> str:
     s = r["target"]
     if r["target"] == "dnacd":
         s = f"dnacd/{r['controller']}/tel={r['telemetry']}"
-        if r.get("switch_interval_us"):
-            s += f"/sw={r['switch_interval_us']:g}us"
+        if r.get("variant"):
+            s += f"/{r['variant']}"
     sched = r.get("sched") or "other"
     return s + ("" if sched == "other" else "/" + sched)
 
@@ -291,6 +323,7 @@ def cmd_latency(args) -> int:
     if not (1.0 <= args.rate <= 20000.0):
         raise ValueError(f"--rate {args.rate:g}: must be in [1, 20000] Hz")
     refs = _refs(args.reference)
+    variants = [parse_variant(v) for v in args.variant]
     log = _progress(args)
     machine = _machine()
     runs = []
@@ -299,14 +332,16 @@ def cmd_latency(args) -> int:
             # References first, dnacd between them: one vehicle implementation, one run.
             order = (["echo"] if "echo" in refs else []) + ["dnacd"] + (["naive"] if "naive" in refs else [])
             plan = [(t, None) for t in order]
-            if args.also_switch_interval_us:
-                plan.insert(order.index("dnacd") + 1, ("dnacd", args.also_switch_interval_us))
-            for t, sw in plan:
+            at = order.index("dnacd") + 1
+            for v in reversed(variants):
+                plan.insert(at, ("dnacd", v))
+            for t, v in plan:
                 if log:
-                    log(f"dnacd bench: {t} at {args.rate:g} Hz for {args.duration:g} s ...")
+                    log(f"dnacd bench: {t}{'/' + v[0] if v else ''} at {args.rate:g} Hz for {args.duration:g} s ...")
                 runs.append(run_one(t, args.rate, args.duration, wd, controller=args.controller,
                                     telemetry=args.telemetry, warmup_s=args.warmup, sched=args.sched,
-                                    switch_interval_us=sw, log=log))
+                                    variant=v[0] if v else None, overrides=v[1] if v else None,
+                                    switch_interval_us=v[2] if v else None, log=log))
         except BenchError as e:
             print(f"dnacd bench: {e}", file=sys.stderr)
             return 1

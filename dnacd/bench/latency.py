@@ -213,7 +213,8 @@ _SWITCH_WRAPPER = ("import sys; sys.setswitchinterval({s!r}); from dnacd.cli imp
 
 def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, controller: str = "dnac",
             telemetry: str = "off", warmup_s: float = 1.0, fcu_step_ms: int | None = None,
-            sched: str = "other", switch_interval_us: float | None = None, log=None) -> dict:
+            sched: str = "other", switch_interval_us: float | None = None, variant: str | None = None,
+            overrides: dict | None = None, log=None) -> dict:
     """Measure one companion; returns the run's figures (latency in us).
 
     sched: "other" (default scheduling) or "fifo": the vehicle and the
@@ -224,6 +225,8 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
     a demoted thread holding the GIL would stall the realtime loop (measured:
     priority inversion, p99 ~90 ms with telemetry on).
     switch_interval_us: dnacd only, run it with sys.setswitchinterval(us/1e6).
+    variant / overrides: dnacd only, a label and {section: {key: value}}
+    merged into the generated config (experiments side by side).
     """
     if target not in TARGETS:
         raise ValueError(f"target {target!r}: must be one of {', '.join(TARGETS)}")
@@ -233,6 +236,8 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
     tag = f"{target}-{rate_hz:g}-{telemetry}" if target == "dnacd" else f"{target}-{rate_hz:g}"
     if target == "dnacd" and switch_interval_us:
         tag += f"-sw{switch_interval_us:g}"
+    if target == "dnacd" and variant:
+        tag += "-" + "".join(ch if ch.isalnum() else "_" for ch in variant)
     tag += "" if sched == "other" else "-" + sched
     prefix = ["chrt", "-f", "20"] if sched != "other" else []
     wd = workdir / tag
@@ -253,8 +258,10 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
         link = f"udpout:127.0.0.1:{port}"
         sock = None
         if target == "dnacd":
-            cfg = write_toml(wd / "config.toml", daemon_config(link, wd, controller=controller,
-                                                                telemetry=telemetry, fcu_step_ms=k))
+            sections = daemon_config(link, wd, controller=controller, telemetry=telemetry, fcu_step_ms=k)
+            for sec, table in (overrides or {}).items():
+                sections.setdefault(sec, {}).update(table)
+            cfg = write_toml(wd / "config.toml", sections)
             sock = str(wd / "dnacd.sock")
             cmd = [py, "-m", "dnacd", "run", "--config", str(cfg)]
             if switch_interval_us:
@@ -320,7 +327,8 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
     res = {"target": target, "rate_hz": rate_hz, "fcu_step_ms": k, "duration_s": duration_s,
            "controller": controller if target == "dnacd" else None,
            "telemetry": telemetry if target == "dnacd" else None, "sched": sched,
-           "switch_interval_us": switch_interval_us if target == "dnacd" else None}
+           "switch_interval_us": switch_interval_us if target == "dnacd" else None,
+           "variant": variant if target == "dnacd" else None, "overrides": overrides if target == "dnacd" else None}
     res.update(latency_figures(data["latency_ns"]))
     lat_us = data["latency_ns"] / 1000.0
     period_us = 1e6 / rate_hz
