@@ -222,8 +222,8 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
     realtime.conf.example sets for the daemon; children inherit it); "fifo-main":
     the same, then the companion's child processes (the trainer worker) are put
     back to SCHED_OTHER (an experiment). Threads of the companion itself stay:
-    a demoted thread holding the GIL would stall the realtime loop (measured:
-    priority inversion, p99 ~90 ms with telemetry on).
+    a demoted thread holding the GIL would stall the realtime loop (priority
+    inversion; seen while developing this, p99 ~90 ms with telemetry on).
     switch_interval_us: dnacd only, run it with sys.setswitchinterval(us/1e6).
     variant / overrides: dnacd only, a label and {section: {key: value}}
     merged into the generated config (experiments side by side).
