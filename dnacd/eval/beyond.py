@@ -32,7 +32,7 @@ ADAPT_T_ON_S = 15.0
 ADAPT_THRESHOLD_DEG = 2.0
 FAIL_LEVELS = (8.0, 12.0, 16.0, 20.0, 24.0, 28.0)
 FAIL_LIMIT_DEG = 10.0
-DELAY_LEVELS = (0.0, 10.0, 20.0, 40.0, 80.0)
+DELAY_LEVELS = (0.0, 10.0, 20.0, 40.0, 80.0, 160.0, 320.0)
 
 
 def _truth(out: Path, rec: dict) -> dict:
@@ -154,13 +154,16 @@ def delay(scenario: str, variants: list, seeds: list[int], out: Path, *, duratio
             lost = any(metrics.tracking_lost(_truth(out, r), warmup_s=r["warmup_s"], limit_deg=limit_deg)
                        or r.get("cuts") for r in rs)
             per[lv] = {"attitude_l2_deg": l2, "beats_none": (l2 < base_l2) and not lost, "lost": lost}
-        margin = None
+        margin, complete = None, True
         for lv in levels:
-            if lv in per and per[lv]["beats_none"]:
-                margin = lv
-            else:
+            if lv not in per:
+                complete = False  # a failed run: the margin is unknown from here on
                 break
-        rows.append({"controller": v.label, "levels": per, "delay_margin_ms": margin})
+            if not per[lv]["beats_none"]:
+                break
+            margin = lv
+        rows.append({"controller": v.label, "levels": per, "delay_margin_ms": margin,
+                     "complete": complete, "at_largest": margin == levels[-1]})
     lines = [f"# Delay margin: {scenario}, link latency both ways (sim_link latency fault)", "",
              f"Autopilot alone (none): attitude L2 {base_l2:.2f} deg. Margin: largest delay up to which the "
              "augmented loop stays better than that with tracking held; each cell: attitude L2 (deg), mean over seeds.",
@@ -173,7 +176,10 @@ def delay(scenario: str, variants: list, seeds: list[int], out: Path, *, duratio
             cells.append("-" if h is None else f"{h['attitude_l2_deg']:.2f}"
                          + (" LOST" if h["lost"] else ("" if h["beats_none"] else " (worse)")))
         m = r["delay_margin_ms"]
-        lines.append(f"| {r['controller']} | " + " | ".join(cells) + f" | {'none' if m is None else f'{m:g} ms'} |")
+        txt = "none" if m is None else (f">= {m:g} ms (largest tested)" if r["at_largest"] else f"{m:g} ms")
+        if not r["complete"]:
+            txt = f"incomplete (failed run){'' if m is None else f', >= {m:g} ms'}"
+        lines.append(f"| {r['controller']} | " + " | ".join(cells) + f" | {txt} |")
     return _write(out, "delay", {"none_attitude_l2_deg": base_l2, "rows": rows}, lines), errors
 
 

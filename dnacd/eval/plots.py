@@ -17,6 +17,8 @@ import numpy as np
 from . import metrics
 from .report import _order, group
 
+DECIMATE = 5  # plot every 5th 4 ms row (50 Hz): same curves, small PNGs
+
 
 def _plt():
     import matplotlib
@@ -41,12 +43,12 @@ def trajectory_png(out: Path, scn: str, by: dict, labels: list[str], cache: dict
     n = len(labels)
     cols = min(n, 4)
     rows = (n + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.2 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(2.7 * cols, 2.7 * rows), squeeze=False)
     for i, lab in enumerate(labels):
         ax = axes[i // cols][i % cols]
         rec = min(by[lab], key=lambda r: r["seed"])
         c = _truth(out, rec, cache)
-        m = c["t_s"] >= rec["warmup_s"]
+        m = np.nonzero(c["t_s"] >= rec["warmup_s"])[0][::DECIMATE]  # 50 Hz is plenty for a path
         ax.plot(c["pos_d_e"][m], c["pos_d_n"][m], "k--", lw=1.0, label="desired")
         ax.plot(c["pos_e"][m], c["pos_n"][m], "C0", lw=0.8, label="actual")
         ax.set_title(f"{lab} (seed {rec['seed']})", fontsize=9)
@@ -62,7 +64,7 @@ def trajectory_png(out: Path, scn: str, by: dict, labels: list[str], cache: dict
     fig.suptitle(f"{scn}: desired vs actual trajectory (top view, t >= warm-up)", fontsize=10)
     fig.tight_layout()
     p = out / f"{scn}_trajectory.png"
-    fig.savefig(p, dpi=80)
+    fig.savefig(p, dpi=70)
     plt.close(fig)
     return p
 
@@ -83,11 +85,11 @@ def moving_rms_png(out: Path, scn: str, by: dict, labels: list[str], cache: dict
         arr = np.stack([cv[:n] for cv in curves])
         t = t_ref[:n]
         mean, sd = arr.mean(axis=0), arr.std(axis=0)
-        ax.plot(t, mean, color=f"C{k}", lw=1.0, label=lab)
+        ax.plot(t[::DECIMATE], mean[::DECIMATE], color=f"C{k % 10}", ls="-" if k < 10 else "--", lw=1.0, label=lab)
         dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
         step = max(1, int(round(bar_every_s / dt)))
         idx = np.arange(step // 2 + k * max(1, step // (2 * len(labels))), n, step)
-        ax.errorbar(t[idx], mean[idx], yerr=sd[idx], fmt="none", ecolor=f"C{k}", capsize=2, lw=0.8)
+        ax.errorbar(t[idx], mean[idx], yerr=sd[idx], fmt="none", ecolor=f"C{k % 10}", capsize=2, lw=0.8)
     ax.axvline(by[labels[0]][0]["warmup_s"], color="grey", ls=":", lw=0.8)
     ax.set_xlabel("time (s)")
     ax.set_ylabel(f"moving RMS attitude error, {win_s:g} s (deg)")
