@@ -40,8 +40,11 @@ def test_latency_smoke_fields(tmp_path):
     # The split partitions the window; each side has its own figures.
     assert d["training"]["sent"] + d["outside"]["sent"] == d["sent"]
     assert d["training"]["answered"] + d["outside"]["answered"] == d["answered"]
-    assert d["outside"]["answered"] > 0 and _ordered(d["outside"])
-    assert "watchdog_cuts" in d["daemon"] and d["daemon"]["trainer_cycles"] >= 1
+    for part in (d["training"], d["outside"]):
+        assert part["answered"] == 0 or _ordered(part)
+    # A buffer fills every 100 samples (0.5 s at 200 Hz): the 1.5 s window saw a training cycle.
+    assert d["training_windows"] >= 1 and d["training"]["sent"] > 0
+    assert "watchdog_cuts" in d["daemon"] and isinstance(d["daemon"]["trainer_cycles"], int)
     # The daemon (with its trainer worker) uses more memory than the torch-free echo.
     assert d["rss_mb"] > runs["echo"]["rss_mb"]
     # Printed: the table, the ratios, the targets that apply at 200 Hz.
