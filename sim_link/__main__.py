@@ -31,6 +31,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=1.0, help="real-time factor when not in lockstep (default %(default)s)")
     p.add_argument("--fault", action="append", default=[], metavar="TYPE:START_S:END_S[:k=v,...]",
                    help="add a link fault (repeatable), e.g. link_drop:2:3 or packet_loss:1:4:pct=30")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing key file (32 raw bytes or 64 hex chars): sign all frames sent")
+    p.add_argument("--signing-required", action="store_true",
+                   help="with --signing-key: drop unsigned and badly signed frames (counted in the summary)")
     p.add_argument("--progress-s", type=float, default=5.0, help="sim seconds between progress lines on stderr (default %(default)s)")
     return p
 
@@ -52,6 +56,11 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--speed {args.speed}: must be > 0")
         if args.duration is not None and args.duration < 0:
             raise ValueError(f"--duration {args.duration}: must be >= 0")
+        if args.signing_required and not args.signing_key:
+            raise ValueError("--signing-required needs --signing-key FILE")
+        from .mavlink_io import read_key_file
+
+        key = read_key_file(args.signing_key) if args.signing_key else None
     except (ScenarioError, ValueError, OSError) as e:
         print(f"sim_link: error: {e}", file=sys.stderr)
         return 2
@@ -63,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     opts = LinkOptions(
         endpoint=args.link, lockstep=args.lockstep, lockstep_timeout_ms=args.lockstep_timeout_ms,
         duration_s=args.duration, speed=args.speed, truth_path=args.truth, rx_log_path=args.rx_log,
-        progress_every_s=args.progress_s, seed=seed,
+        progress_every_s=args.progress_s, seed=seed, signing_key=key, signing_required=args.signing_required,
     )
     link = VehicleLink(sim, scn, faults, opts)
 

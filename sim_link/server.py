@@ -80,6 +80,8 @@ class LinkOptions:
     rx_log_path: str | None = None
     progress_every_s: float = 5.0  # [s, sim] between progress lines on stderr
     seed: int = 0
+    signing_key: bytes | None = None  # 32 bytes: sign what we send, verify what we get
+    signing_required: bool = False  # with a key: drop unsigned / badly signed frames
     log: object = field(default=None)  # callable(str) for progress; default: stderr
 
 
@@ -110,10 +112,12 @@ class VehicleLink:
         dur = opts.duration_s if opts.duration_s is not None else getattr(scenario, "duration_s", None)
         self.duration_s = math.inf if dur is None else float(dur)
         self.enc = mavlink_io.Encoder()
+        if opts.signing_key is not None:
+            self.enc.sign_with(opts.signing_key)
         self.mav = self.enc.mav
         self.transport = make_transport(opts.endpoint, self._on_data)
         self._decoders: dict[object, mavlink_io.Decoder] = {}
-        self._scratch = mavlink_io.Decoder()  # for frames corrupted on the receive side
+        self._scratch = mavlink_io.Decoder(opts.signing_key, opts.signing_required)  # frames corrupted on the way in
         self._tx_heap: list = []
         self._rx_heap: list = []
         self._heap_seq = 0
@@ -140,6 +144,7 @@ class VehicleLink:
             "ticks": 0, "offsets_rx": 0, "offsets_accepted": 0, "lockstep_waits": 0,
             "lockstep_timeouts": 0, "rx_messages": 0, "commands": 0, "timesync": 0,
             "tx_frames": 0, "tx_lost_silent": 0, "rx_errors": 0, "rx_lost_silent": 0, "overruns": 0,
+            "peer_heartbeats": 0,
         }
         self.ignored: dict[str, int] = {}
         self.last_offset = (0.0, 0.0)
@@ -282,7 +287,7 @@ class VehicleLink:
     def _on_data_inner(self, data: bytes, peer) -> None:
         dec = self._decoders.get(peer)
         if dec is None:
-            dec = self._decoders[peer] = mavlink_io.Decoder()
+            dec = self._decoders[peer] = mavlink_io.Decoder(self.opts.signing_key, self.opts.signing_required)
         msgs = dec.feed(data, datagram=self.transport.datagram)
         if not msgs:
             return
@@ -335,6 +340,8 @@ class VehicleLink:
         mid = m.get_msgId()
         if mid == mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET:
             self._handle_offset(m)
+        elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            self.c["peer_heartbeats"] += 1
         elif mid in (mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT):
             if m.target_system in (0, mavlink_io.SYSTEM_ID) and m.target_component in (0, mavlink_io.COMPONENT_ID):
                 self._handle_command(m)
@@ -587,6 +594,11 @@ class VehicleLink:
             "tx_lost_silent": self.c["tx_lost_silent"],
             "rx_messages": self.c["rx_messages"],
             "rx_bad_frames": dec_bad,
+            "rx_signing_rejected": sum(d.signing_rejected for d in self._decoders.values())
+            + self._scratch.signing_rejected,
+            "signing": self.opts.signing_key is not None,
+            "peer_heartbeats": self.c["peer_heartbeats"],
+            "intervals_us": dict(self.intervals_us),
             "rx_lost_silent": self.c["rx_lost_silent"],
             "rx_errors": self.c["rx_errors"],
             "commands": self.c["commands"],
