@@ -240,6 +240,7 @@ class Daemon:
                         "pid": getattr(getattr(ctrl, "trainer", None), "pid", None),
                         "last_loss": _num_or_none(snap.get("last_loss")),
                         "alive": bool(health.get("trainer_alive", True)),
+                        "restarts": int(health.get("trainer_restarts", 0) or 0),
                         "busy_s": _num_or_none(health.get("trainer_busy_s")),
                         "windows_fcu_us": [list(w) for w in self._train_windows]},
             "vehicle": {"armed": self._ap_armed, "t_fcu_us": vs.t_us, "reboots": vs.reboots,

@@ -56,7 +56,7 @@ import numpy as np
 
 from .base import CommonParams, ControllerBase
 from .features import FeatureNet
-from .trainer import ApplyRule, TrainConfig, TrainJob, make_trainer
+from .trainer import InnerLayerTraining, TrainConfig, TrainJob
 
 
 @dataclass(frozen=True)
@@ -170,16 +170,25 @@ class DNAC(ControllerBase):
         self._W = [[0.0, 0.0] for _ in range(self.net.n_out)]
         self.f_hat = (0.0, 0.0)
         self._buf: list = []  # rows [x_dot(2), x(2), g_hat*u_total(2)]
-        self.cycles = 0
-        self.last_loss = float("nan")
-        self.last_train_s = float("nan")
-        self.trainer = None
-        self._rule = ApplyRule(int(p.apply_delay_ms * 1000), wait=self.lockstep, timeout_s=p.trainer_timeout_s)
+        self.training: InnerLayerTraining | None = None
         if p.train_inner and p.adapt_outer:
             cfg = TrainConfig(sizes=tuple(p.sizes), activations=tuple(p.activations), lr=p.lr,
                               beta=p.beta, batch_size=p.batch_size, epochs=p.epochs, seed=self.seed)
-            self.trainer = make_trainer(p.trainer, cfg, self.net.get_weights())
-        self._debug_next = ""
+            self.training = InnerLayerTraining(p.trainer, cfg, self.net.get_weights, int(p.apply_delay_ms * 1000),
+                                               wait=self.lockstep, timeout_s=p.trainer_timeout_s)
+
+    @property
+    def trainer(self):
+        """The trainer runner (None without inner-layer training)."""
+        return None if self.training is None else self.training.trainer
+
+    @property
+    def cycles(self) -> int:
+        return 0 if self.training is None else self.training.cycles
+
+    @property
+    def last_loss(self) -> float:
+        return float("nan") if self.training is None else self.training.last_loss
 
     @property
     def W(self) -> np.ndarray:
@@ -198,9 +207,9 @@ class DNAC(ControllerBase):
         self._init_state()
 
     def close(self) -> None:
-        if self.trainer is not None:
-            self.trainer.close()
-            self.trainer = None
+        if self.training is not None:
+            self.training.close()
+            self.training = None
 
     # -- fast path --------------------------------------------------------------
     def _step(self, dt_s, adapt, x, x_dot, x_d, x_d_dot, u_total):
@@ -234,39 +243,27 @@ class DNAC(ControllerBase):
                 for w in W:
                     w[0] *= scale
                     w[1] *= scale
-        if self.trainer is not None:
+        if self.training is not None:
             self._slow_timescale(x, x_dot, u_total)
         return u0, u1
 
     def _slow_timescale(self, x, x_dot, u_total) -> None:
         t_us = self._last_t_us
-        if self._rule.t_fill_us is not None:
-            res = self._rule.check(t_us, self.trainer)
-            if res is not None:
-                self._apply(res)
+        tr = self.training
+        if tr.pending:
+            weights = tr.due(t_us)
+            if weights is not None:
+                self.net.set_weights(weights)
             return  # one buffer in flight; the next fills after it is applied
         g = self.p.g_hat
         buf = self._buf
         buf.append((x_dot[0], x_dot[1], x[0], x[1], g * u_total[0], g * u_total[1]))
         if len(buf) == self.p.memory:
             self._buf = []
-            job = TrainJob(self.cycles, self._W, buf, inp_cols=(2, 4), offset_cols=(4, 6), target_cols=(0, 2),
-                           debug=self._debug_next)
-            self._W = [w[:] for w in self._W]  # the job keeps the W_hat it was given
-            self._debug_next = ""
-            self.trainer.submit(job)
-            self._rule.start(t_us)
-
-    def _apply(self, res) -> None:
-        if res.error or not res.weights:
-            self.last_loss = float("nan")
-            return
-        cand = [np.asarray(w, dtype=float) for w in res.weights]
-        if all(np.isfinite(w).all() for w in cand):
-            self.net.set_weights(cand)
-            self.cycles += 1
-            self.last_loss = res.mean_loss
-            self.last_train_s = res.train_s
+            W = self._W
+            self._W = [w[:] for w in W]  # the job keeps the W_hat it was given
+            tr.offer(t_us, lambda cycle: TrainJob(cycle, W, buf, inp_cols=(2, 4), offset_cols=(4, 6),
+                                                  target_cols=(0, 2)))
 
     # -- contract extras -----------------------------------------------------------
     def _weights_finite(self) -> bool:
@@ -286,21 +283,19 @@ class DNAC(ControllerBase):
             "w_norm": math.sqrt(sum(w0 * w0 + w1 * w1 for w0, w1 in self._W)),
             "trainer_cycles": self.cycles,
             "last_loss": self.last_loss,
-            "last_train_s": self.last_train_s,
+            "last_train_s": self.training.last_train_s if self.training else float("nan"),
             "buffer_fill": len(self._buf),
-            "training_pending": self._rule.t_fill_us is not None,
+            "training_pending": bool(self.training and self.training.pending),
         }
 
     def health(self) -> dict:
-        if self.trainer is None:
-            return {"trainer_alive": True, "trainer_busy_s": 0.0, "trainer_cycles": self.cycles}
-        h = self.trainer.health()
-        h["trainer_cycles"] = self.cycles
-        return h
+        if self.training is None:
+            return {"trainer_alive": True, "trainer_busy_s": 0.0, "trainer_cycles": 0}
+        return self.training.health()
 
     def debug_trainer(self, action: str) -> None:
         """Fault injection for tests: the next training job makes the worker
         'crash' (exit) or 'hang' (sleep forever). Process trainer only."""
-        if action not in ("crash", "hang"):
-            raise ValueError(f"debug_trainer action {action!r}: must be crash or hang")
-        self._debug_next = action
+        if self.training is None:
+            raise ValueError("debug_trainer: this controller has no trainer")
+        self.training.debug(action)

@@ -40,7 +40,7 @@ import numpy as np
 
 from .base import CommonParams, ControllerBase
 from .features import FeatureNet
-from .trainer import ApplyRule, TrainConfig, TrainJob, make_trainer
+from .trainer import InnerLayerTraining, TrainConfig, TrainJob
 
 
 def lyapunov_p(omega: float, zeta: float) -> np.ndarray:
@@ -212,13 +212,22 @@ class DMRAC(_RefModelMRAC):
     def _init_training(self) -> None:
         p = self.p
         self._buf: list = []
-        self.cycles = 0
-        self.last_loss = float("nan")
-        self._rule = ApplyRule(int(p.apply_delay_ms * 1000), wait=self.lockstep, timeout_s=p.trainer_timeout_s)
         cfg = TrainConfig(sizes=tuple(p.sizes), activations=tuple(p.activations), lr=p.lr, beta=p.beta,
                           batch_size=p.batch_size, epochs=p.epochs, seed=self.seed)
-        self.trainer = make_trainer(p.trainer, cfg, self.net.get_weights())
-        self._debug_next = ""
+        self.training = InnerLayerTraining(p.trainer, cfg, self.net.get_weights, int(p.apply_delay_ms * 1000),
+                                           wait=self.lockstep, timeout_s=p.trainer_timeout_s)
+
+    @property
+    def trainer(self):
+        return None if self.training is None else self.training.trainer
+
+    @property
+    def cycles(self) -> int:
+        return self.training.cycles if self.training is not None else 0
+
+    @property
+    def last_loss(self) -> float:
+        return self.training.last_loss if self.training is not None else float("nan")
 
     def n_features(self) -> int:
         return self.net.n_out + 1
@@ -228,27 +237,22 @@ class DMRAC(_RefModelMRAC):
 
     def _after_update(self, z, s, x) -> None:
         t_us = self._last_t_us
-        if self._rule.t_fill_us is not None:
-            res = self._rule.check(t_us, self.trainer)
-            if res is not None and not res.error and res.weights:
-                cand = [np.asarray(w, dtype=float) for w in res.weights]
-                if all(np.isfinite(w).all() for w in cand):
-                    self.net.set_weights(cand)
-                    self.cycles += 1
-                    self.last_loss = res.mean_loss
+        tr = self.training
+        if tr.pending:
+            weights = tr.due(t_us)
+            if weights is not None:
+                self.net.set_weights(weights)
             return
         self._buf.append((*z, *self.nu))  # [z(4), y(2)]
         if len(self._buf) == self.p.memory:
             n_phi = self.net.n_out
+            W = self.W[:n_phi].copy()
             bias = tuple(self.W[n_phi])
             # pred = Phi(z) @ W[:n_phi] + W[n_phi] (the bias feature), target = y.
             rows = [r + bias for r in self._buf]
             self._buf = []
-            job = TrainJob(self.cycles, self.W[:n_phi].copy(), rows, inp_cols=(0, 4), offset_cols=(6, 8),
-                           target_cols=(4, 6), debug=self._debug_next)
-            self._debug_next = ""
-            self.trainer.submit(job)
-            self._rule.start(t_us)
+            tr.offer(t_us, lambda cycle: TrainJob(cycle, W, rows, inp_cols=(0, 4), offset_cols=(6, 8),
+                                                  target_cols=(4, 6)))
 
     def _reset(self) -> None:
         self.close()
@@ -257,9 +261,9 @@ class DMRAC(_RefModelMRAC):
         self._init_training()
 
     def close(self) -> None:
-        if getattr(self, "trainer", None) is not None:
-            self.trainer.close()
-            self.trainer = None
+        if getattr(self, "training", None) is not None:
+            self.training.close()
+            self.training = None
 
     def _weights_finite(self) -> bool:
         return super()._weights_finite() and self.net.finite()
@@ -267,18 +271,14 @@ class DMRAC(_RefModelMRAC):
     def _snapshot(self) -> dict:
         d = super()._snapshot()
         d.update({"trainer_cycles": self.cycles, "last_loss": self.last_loss, "buffer_fill": len(self._buf),
-                  "training_pending": self._rule.t_fill_us is not None})
+                  "training_pending": bool(self.training and self.training.pending)})
         return d
 
     def health(self) -> dict:
-        if self.trainer is None:
-            return {"trainer_alive": True, "trainer_busy_s": 0.0, "trainer_cycles": self.cycles}
-        h = self.trainer.health()
-        h["trainer_cycles"] = self.cycles
-        return h
+        if self.training is None:
+            return {"trainer_alive": True, "trainer_busy_s": 0.0, "trainer_cycles": 0}
+        return self.training.health()
 
     def debug_trainer(self, action: str) -> None:
         """Fault injection for tests (see DNAC.debug_trainer)."""
-        if action not in ("crash", "hang"):
-            raise ValueError(f"debug_trainer action {action!r}: must be crash or hang")
-        self._debug_next = action
+        self.training.debug(action)

@@ -247,7 +247,11 @@ class ThreadTrainer(_TrainerBase):
 def _worker_main(conn, cfg: TrainConfig, init_weights: list) -> None:
     """Worker process: receive jobs, send results, until the pipe closes."""
     try:
-        os.nice(5)  # the control loop matters more than training
+        # A realtime daemon's children inherit SCHED_FIFO; training must never
+        # compete with the control loop, so drop to normal scheduling, then nice.
+        if hasattr(os, "sched_setscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        os.nice(5)
     except OSError:
         pass
     core = TorchTrainerCore(cfg, init_weights)
@@ -332,6 +336,11 @@ class ProcessTrainer(_TrainerBase):
     def alive(self) -> bool:
         return self._proc.is_alive()
 
+    def kill(self) -> None:
+        """End a hung worker (the supervisor then restarts it)."""
+        self._proc.kill()
+        self._proc.join(timeout=2.0)
+
     def close(self) -> None:
         self._outbox.put(None)
         self._sender.join(timeout=2.0)
@@ -396,3 +405,118 @@ class ApplyRule:
             return None
         res, self.ready, self.t_fill_us = self.ready, None, None
         return res
+
+
+class InnerLayerTraining:
+    """The slow timescale of one controller: one trainer, one apply rule.
+
+    Contract: ``offer(t_us, make_job)`` hands a full buffer over (``make_job(cycle)``
+    builds the TrainJob) unless a cycle is in flight or the trainer is down;
+    ``due(t_us)`` returns new inner weights to swap in at this step, or None
+    (the :class:`ApplyRule`); ``health()`` collects a finished result even when
+    no control step runs (a cut), so a long cut is never mistaken for a hung
+    trainer, and restarts a dead worker process in the background (at most
+    ``max_restarts`` times; the in-flight cycle is dropped, the watchdog sees
+    ``trainer_alive = False`` until the new worker is ready). A worker busy on
+    one cycle for longer than ``kill_after_s`` is hung: it is killed, then
+    restarted the same way (the watchdog has cut long before, at its own
+    hang timeout).
+    """
+
+    def __init__(self, mode: str, cfg: TrainConfig, weights_fn, apply_delay_us: int, wait: bool,
+                 timeout_s: float, max_restarts: int = 3, kill_after_s: float = 30.0):
+        self.mode = mode
+        self.cfg = cfg
+        self._weights_fn = weights_fn
+        self.trainer = make_trainer(mode, cfg, weights_fn())
+        self.rule = ApplyRule(int(apply_delay_us), wait=wait, timeout_s=timeout_s)
+        self.cycles = 0
+        self.last_loss = float("nan")
+        self.last_train_s = float("nan")
+        self.restarts = 0
+        self.max_restarts = int(max_restarts)
+        self.kill_after_s = float(kill_after_s)
+        self.dropped = 0  # buffers not trained (trainer down or restarting)
+        self._restarting: threading.Thread | None = None
+        self._debug_next = ""
+
+    @property
+    def pending(self) -> bool:
+        return self.rule.t_fill_us is not None
+
+    @property
+    def pid(self):
+        return getattr(self.trainer, "pid", None)
+
+    def offer(self, t_us: int, make_job) -> None:
+        if self.pending:
+            return
+        if self._restarting is not None or not self.trainer.alive():
+            self.dropped += 1
+            return
+        job = make_job(self.cycles)
+        job.debug, self._debug_next = self._debug_next, ""
+        self.trainer.submit(job)
+        self.rule.start(t_us)
+
+    def due(self, t_us: int) -> list | None:
+        res = self.rule.check(t_us, self.trainer)
+        if res is None or res.error or not res.weights:
+            return None
+        cand = [np.asarray(w, dtype=float) for w in res.weights]
+        if not all(np.isfinite(w).all() for w in cand):
+            return None
+        self.cycles += 1
+        self.last_loss = res.mean_loss
+        self.last_train_s = res.train_s
+        return cand
+
+    def health(self) -> dict:
+        tr = self.trainer
+        if self.pending and self.rule.ready is None and tr.alive():
+            self.rule.ready = tr.poll()  # collect it now: applied at the next due step
+            if (self.rule.ready is None and self.mode == "process" and tr.submitted_at is not None
+                    and time.monotonic() - tr.submitted_at > self.kill_after_s):
+                tr.kill()  # hung: restarted below
+        alive = tr.alive() and self._restarting is None
+        if not tr.alive() and self._restarting is None and self.restarts < self.max_restarts and self.mode == "process":
+            self._restart()
+        h = tr.health()
+        h.update(trainer_alive=alive, trainer_cycles=self.cycles, trainer_restarts=self.restarts)
+        if not alive:
+            h["trainer_busy_s"] = 0.0
+        return h
+
+    def _restart(self) -> None:
+        self.restarts += 1
+        self.rule.t_fill_us = None  # the cycle in flight died with the worker
+        self.rule.ready = None
+        weights = self._weights_fn()
+        old = self.trainer
+
+        def spawn() -> None:
+            try:
+                self.trainer = make_trainer(self.mode, self.cfg, weights)
+            except Exception:  # stays dead; health() keeps reporting it
+                pass
+            finally:
+                self._restarting = None
+            try:
+                old.close()
+            except Exception:
+                pass
+
+        # Spawning imports torch in the child (seconds): never on the caller's thread.
+        self._restarting = threading.Thread(target=spawn, name="dnacd-trainer-restart", daemon=True)
+        self._restarting.start()
+
+    def debug(self, action: str) -> None:
+        if action not in ("crash", "hang"):
+            raise ValueError(f"debug_trainer action {action!r}: must be crash or hang")
+        self._debug_next = action
+
+    def close(self) -> None:
+        t = self._restarting
+        if t is not None:
+            t.join(timeout=30.0)
+        self.trainer.close()

@@ -119,9 +119,20 @@ def test_reset_restarts_the_same_run():
     c.close()
 
 
-def test_process_trainer_crash_and_hang_show_in_health():
+def _wait_health(c, pred, timeout_s=60.0):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        h = c.health()
+        if pred(h):
+            return h
+        time.sleep(0.05)
+    raise AssertionError(f"health never satisfied: {c.health()}")
+
+
+def test_process_trainer_hang_and_crash_show_in_health_and_the_worker_restarts():
     c = make_controller("dnac", {"trainer": "process", "memory": 20, "batch_size": 10, "trainer_timeout_s": 0.5},
                         lockstep=True)
+    c.training.kill_after_s = 2.0
     t = 0
     for _ in range(30):
         t += 4000
@@ -133,9 +144,38 @@ def test_process_trainer_crash_and_hang_show_in_health():
         c.update(t, **GOOD)  # the deadline step waits 0.5 s then gives up; the others go on
     h = c.health()
     assert h["trainer_alive"] and h["trainer_busy_s"] > 0.4 and c.cycles == 1
+    # Hung past kill_after_s: killed and restarted; alive again with a new pid.
+    pid0 = c.trainer.pid
+    h = _wait_health(c, lambda h: h["trainer_restarts"] == 1 and h["trainer_alive"])
+    assert c.trainer.pid != pid0 and h["trainer_busy_s"] == 0.0
+    # A crash: dead at once (the watchdog cuts), then restarted.
     os.kill(c.trainer.pid, signal.SIGKILL)
     time.sleep(0.2)
     assert not c.health()["trainer_alive"]
     u = c.update(t + 4000, **GOOD)  # the fast path keeps working without a trainer
     assert np.all(np.isfinite(u))
+    _wait_health(c, lambda h: h["trainer_restarts"] == 2 and h["trainer_alive"])
+    c.training.rule.timeout_s = 30.0  # (0.5 s was for the hang; a loaded box may need longer)
+    for _ in range(40):  # and it trains again
+        t += 4000
+        c.update(t, **GOOD)
+    assert c.cycles >= 2
+    c.close()
+
+
+def test_a_result_finished_during_a_cut_is_collected_without_steps():
+    """The daemon stops calling update() while cut; the finished cycle must not
+    then look like a hung trainer."""
+    c = make_controller("dnac", {"trainer": "process", "memory": 20, "batch_size": 10})
+    t = 0
+    for _ in range(20):
+        t += 4000
+        c.update(t, **GOOD)  # the 20th step hands the buffer over
+    assert c.training.pending
+    h = _wait_health(c, lambda h: h["trainer_busy_s"] == 0.0, timeout_s=30.0)
+    assert h["trainer_alive"] and c.cycles == 0  # collected, not yet applied (no step ran)
+    for _ in range(10):
+        t += 4000
+        c.update(t, **GOOD)
+    assert c.cycles == 1
     c.close()

@@ -1,6 +1,7 @@
 """End to end: the dnac trainer worker process is killed (a test hook: SIGKILL
-to the pid the daemon reports) -> the watchdog cuts with trainer_dead and
-stays cut; an operator cut/resume over the control socket is honoured."""
+to the pid the daemon reports) -> the watchdog cuts with trainer_dead, sends no
+offsets while the worker is down, and re-engages once the controller has
+restarted it; an operator cut/resume over the control socket is honoured."""
 
 import os
 import signal
@@ -37,9 +38,15 @@ def test_trainer_killed_cuts_and_operator_cut_resume(tmp_path):
             st = d.wait_until(lambda s: "trainer_dead" in s["watchdog"]["active"], 5, "trainer_dead")
             assert st["watchdog"]["state"] == "cut" and st["watchdog"]["cuts"].get("trainer_dead") == 1
             n = st["offsets_sent"]
-            time.sleep(1.0)
-            st = d.status()
-            assert st["watchdog"]["state"] == "cut" and st["offsets_sent"] == n, "no offsets without a trainer"
+            if not st["trainer"]["alive"]:  # (a restart may already be under way)
+                time.sleep(0.3)
+                st2 = d.status()
+                if not st2["trainer"]["alive"]:
+                    assert st2["watchdog"]["state"] == "cut" and st2["offsets_sent"] == n, "offsets without a trainer"
+            st = d.wait_until(lambda s: s["trainer"]["alive"] and s["trainer"]["restarts"] == 1, 60, "restarted")
+            assert st["trainer"]["pid"] != pid
+            st = d.wait_until(lambda s: s["watchdog"]["state"] == "engaged", 20, "re-engaged after restart")
+            assert st["offsets_sent"] > n
             assert d.stop() == 0
     finally:
         fcu.kill()

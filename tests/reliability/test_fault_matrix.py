@@ -165,34 +165,42 @@ def test_disarm(tmp_path):
 
 def test_trainer_crash(tmp_path):
     cfg = row_config(tmp_path, "udpin:127.0.0.1:0", controller="dnac")
-    res = Row(tmp_path, config=cfg, duration_s=3.5,
+    res = Row(tmp_path, config=cfg, duration_s=6.0,
               actions=[(FAULT_AT, lambda row: signal_trainer(row, signal.SIGKILL))]).run()
     common(res, recovered_after=None, saturating=False)
     (d,) = reached(res, "trainer_dead")
-    assert res.status["trainer"]["alive"] is False
-    # A dead trainer is a permanent cut: nothing non-zero after it.
+    # The worker is restarted in the background (a new process, the same
+    # inner weights); once it is up the cause clears and the authority ramps back.
+    assert res.status["trainer"]["restarts"] == 1 and res.status["trainer"]["alive"] is True
     t_cut = cuts_of(res.status, "trainer_dead")[0]["t_fcu_us"]
-    assert not [r for r in res.rows if int(r["time_usec"]) > t_cut and not is_zero(r)]
+    assert [r for r in res.rows if int(r["time_usec"]) > t_cut and not is_zero(r)], "no recovery after restart"
 
 
 def test_trainer_hang(tmp_path):
     cfg = row_config(tmp_path, "udpin:127.0.0.1:0", controller="dnac", trainer={"hang_timeout_s": 0.3})
 
     def resume(row):
-        row.mid["during"] = row.status()
+        # The hang timeout is wall time and lockstep runs faster than real
+        # time: wait for the cut to be seen before letting the worker go.
+        end = time.monotonic() + 20.0
+        st = row.status()
+        while "trainer_hang" not in st["watchdog"]["active"] and time.monotonic() < end:
+            time.sleep(0.05)
+            st = row.status()
+        row.mid["during"] = st
         signal_trainer(row, signal.SIGCONT)
 
-    res = Row(tmp_path, config=cfg, duration_s=4.5,
-              actions=[(FAULT_AT, lambda row: signal_trainer(row, signal.SIGSTOP)), (3.2, resume)]).run()
+    res = Row(tmp_path, config=cfg, duration_s=5.0,
+              actions=[(FAULT_AT, lambda row: signal_trainer(row, signal.SIGSTOP)), (FAULT_AT + 0.3, resume)]).run()
     common(res, recovered_after=None, saturating=False)
     reached(res, "trainer_hang")
     assert "trainer_hang" in res.mid["during"]["watchdog"]["active"], res.mid["during"]["watchdog"]
     assert res.mid["during"]["trainer"]["busy_s"] > 0.3
-    # Fail-safe, not self-healing: the controller (which polls the trainer)
-    # does not run while cut, so the late result is never collected and the cut
-    # stays after SIGCONT. Nothing non-zero follows the cut.
+    # After SIGCONT the worker finishes its cycle; the controller collects the
+    # result even while cut (health() polls), the cause clears, the authority ramps back.
     t_cut = cuts_of(res.status, "trainer_hang")[0]["t_fcu_us"]
-    assert not [r for r in res.rows if int(r["time_usec"]) > t_cut and not is_zero(r)]
+    assert [r for r in res.rows if int(r["time_usec"]) > t_cut and not is_zero(r)], "no recovery after SIGCONT"
+    assert res.status["trainer"]["restarts"] == 0
 
 
 # -- telemetry viewer gone ----------------------------------------------------------------
