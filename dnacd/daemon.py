@@ -310,7 +310,8 @@ class Daemon:
         self.codec = Codec(source_system=c.source_system, source_component=c.source_component,
                            target_system=c.target_system, target_component=c.target_component,
                            stats=self.stats, signing_key=self.cfg.signing_key,
-                           signing_link_id=c.signing_link_id, signing_required=c.signing_required)
+                           signing_link_id=c.signing_link_id, signing_required=c.signing_required,
+                           datagram=self.endpoint.kind != "serial")
         if self.endpoint.kind == "serial":
             from .link.transport_serial import SerialTransport
             self.transport = SerialTransport(self.endpoint, self._on_data, reconnect_min_s=c.reconnect_min_s,

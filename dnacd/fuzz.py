@@ -250,7 +250,8 @@ class ReceivePath:
         d.codec = Codec(source_system=c.source_system, source_component=c.source_component,
                         target_system=c.target_system, target_component=c.target_component,
                         stats=d.stats, signing_key=self.cfg.signing_key,
-                        signing_link_id=c.signing_link_id, signing_required=c.signing_required)
+                        signing_link_id=c.signing_link_id, signing_required=c.signing_required,
+                        datagram=True)  # as the daemon's UDP link
         d.transport = self.tx = _Capture()
         self.limit = d.authority_limit
         self._rx = mav.MAVLink(None)

@@ -38,12 +38,17 @@ class Codec:
     source_system/source_component: dnacd's ids on outgoing frames;
     target_system/target_component: the autopilot, the only sender accepted;
     signing_key (32 bytes) / signing_link_id / signing_required: see signing.py.
+    datagram: True for UDP, where every datagram holds whole frames: bytes left
+    over from one datagram (a truncated or hostile frame start) are dropped
+    instead of swallowing the next datagram's frames. False for serial, a
+    byte stream in which frames do span reads.
     """
 
     def __init__(self, *, source_system: int, source_component: int, target_system: int,
                  target_component: int, stats: LinkStats | None = None,
                  signing_key: bytes | None = None, signing_link_id: int = 0,
-                 signing_required: bool = False) -> None:
+                 signing_required: bool = False, datagram: bool = False) -> None:
+        self.datagram = datagram
         self._sink = _Sink()
         self.mav = mavlink2.MAVLink(self._sink, srcSystem=source_system, srcComponent=source_component)
         self.mav.robust_parsing = True  # bad bytes become BAD_DATA messages, never exceptions
@@ -62,10 +67,12 @@ class Codec:
             msgs = self.mav.parse_buffer(data)
         except Exception as e:  # pymavlink bug on hostile input must not stop the loop
             st.bad_frames += 1
-            self.mav.buf = bytearray()
-            self.mav.buf_index = 0
+            self._reset()
             log.debug("parser error: %s", e)
             return []
+        if self.datagram and self.mav.buf_len() > 0:
+            st.bad_frames += 1  # a frame cut short inside this datagram
+            self._reset()
         if not msgs:
             return []
         out = []
@@ -88,6 +95,11 @@ class Codec:
             st.seq(m.get_seq())
             out.append(m)
         return out
+
+    def _reset(self) -> None:
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
 
     def encode(self, msg) -> bytes:
         """Pack a message (signed if signing is on) and return its bytes."""

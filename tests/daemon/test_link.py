@@ -98,3 +98,13 @@ def test_drops_from_fcu_time_gaps():
     s.seq(10)
     s.seq(13)
     assert s.seq_gaps == 2
+
+
+def test_udp_datagrams_are_self_contained_serial_reads_are_a_stream():
+    udp = codec(datagram=True)
+    assert udp.decode(b"\xfd\xff") == []  # a MAVLink 2 start promising 255 bytes, then nothing
+    assert len(udp.decode(frame(att(1000)))) == 1  # the next datagram is not swallowed
+    assert udp.stats.bad_frames == 1
+    ser = codec(datagram=False)
+    f = frame(att(1004))
+    assert ser.decode(f[:7]) == [] and len(ser.decode(f[7:])) == 1  # a frame across two reads

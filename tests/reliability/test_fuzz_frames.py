@@ -38,9 +38,7 @@ def fly_on(rp: ReceivePath, stream: VehicleStream) -> int:
     n0 = len(rp.offsets)
     # Past any FCU clock the garbage may have moved forward.
     stream.t_ms = max(stream.t_ms, (rp.daemon.vstate.t_us or 0) // 1000) + 4
-    # The codec's parser keeps a partial frame across datagrams (see the xfail
-    # below): a few ticks resynchronise it, then a HEARTBEAT re-arms (a hostile
-    # one may have said disarmed).
+    # A few clean ticks, then a HEARTBEAT re-arms (a hostile one may have said disarmed).
     engaged(rp, stream, 5)
     rp.feed(stream.heartbeat(armed=True))
     engaged(rp, stream, 30)
@@ -185,12 +183,6 @@ def test_foreign_system_ids_are_ignored(path):
     check(path)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "dnacd.link.codec keeps pymavlink's parse buffer across UDP datagrams: a 2-byte datagram "
-    "(0xFD 0xFF: MAVLink 2 start, payload length 255) swallows the next datagram's frames, so a "
-    "hostile or truncated datagram costs the next control tick (and can hide a HEARTBEAT). "
-    "sim_link parses each datagram on its own; dnacd should too for UDP (reset the parser per "
-    "datagram in UdpTransport/Codec), keeping the stream semantics for serial."))
 def test_a_truncated_datagram_does_not_swallow_the_next(path):
     s = VehicleStream(10)
     engaged(path, s)
