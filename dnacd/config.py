@@ -99,7 +99,9 @@ def _check_mode(v: str) -> str | None:
     return None
 
 
-_CONTROLLER_CHOICES = ("none", "mrac", "dmrac", "dnac")
+# Must equal dnacd.control.CONTROLLER_NAMES (a test checks); spelled out here so
+# the config module does not import the controllers (numpy) to print its docs.
+_CONTROLLER_CHOICES = ("none", "mrac", "dmrac", "dnac", "dnac_feedback", "dnac_outer")
 
 
 def controller_names() -> tuple:

@@ -108,3 +108,10 @@ def test_daemon_refuses_bad_config_and_sends_nothing(tmp_path, table, words):
     with pytest.raises(socket.timeout):
         vehicle.recv(65536)
     vehicle.close()
+
+
+def test_config_controller_choices_are_the_controllers_names():
+    from dnacd.config import _CONTROLLER_CHOICES
+    from dnacd.control import CONTROLLER_NAMES
+
+    assert tuple(_CONTROLLER_CHOICES) == tuple(CONTROLLER_NAMES)
