@@ -26,7 +26,7 @@ import sys
 import tempfile
 import time
 from enum import IntEnum
-from typing import Any, Callable
+from typing import Any
 
 
 class Exit(IntEnum):

@@ -21,7 +21,6 @@ A transport knows nothing of MAVLink.
 from __future__ import annotations
 
 import asyncio
-import errno
 import os
 import socket
 import termios

@@ -56,7 +56,7 @@ import numpy as np
 
 from .base import CommonParams, ControllerBase
 from .features import FeatureNet
-from .trainer import InnerLayerTraining, TrainConfig, TrainJob
+from .trainer import InnerLayerTraining, TrainJob
 
 
 @dataclass(frozen=True)
@@ -172,10 +172,7 @@ class DNAC(ControllerBase):
         self._buf: list = []  # rows [x_dot(2), x(2), g_hat*u_total(2)]
         self.training: InnerLayerTraining | None = None
         if p.train_inner and p.adapt_outer:
-            cfg = TrainConfig(sizes=tuple(p.sizes), activations=tuple(p.activations), lr=p.lr,
-                              beta=p.beta, batch_size=p.batch_size, epochs=p.epochs, seed=self.seed)
-            self.training = InnerLayerTraining(p.trainer, cfg, self.net.get_weights, int(p.apply_delay_ms * 1000),
-                                               wait=self.lockstep, timeout_s=p.trainer_timeout_s)
+            self.training = InnerLayerTraining.for_params(p, self.net, self.seed, self.lockstep)
 
     @property
     def trainer(self):

@@ -40,7 +40,7 @@ import numpy as np
 
 from .base import CommonParams, ControllerBase
 from .features import FeatureNet
-from .trainer import InnerLayerTraining, TrainConfig, TrainJob
+from .trainer import InnerLayerTraining, TrainJob
 
 
 def lyapunov_p(omega: float, zeta: float) -> np.ndarray:
@@ -210,12 +210,8 @@ class DMRAC(_RefModelMRAC):
         self._init_training()
 
     def _init_training(self) -> None:
-        p = self.p
         self._buf: list = []
-        cfg = TrainConfig(sizes=tuple(p.sizes), activations=tuple(p.activations), lr=p.lr, beta=p.beta,
-                          batch_size=p.batch_size, epochs=p.epochs, seed=self.seed)
-        self.training = InnerLayerTraining(p.trainer, cfg, self.net.get_weights, int(p.apply_delay_ms * 1000),
-                                           wait=self.lockstep, timeout_s=p.trainer_timeout_s)
+        self.training = InnerLayerTraining.for_params(self.p, self.net, self.seed, self.lockstep)
 
     @property
     def trainer(self):

@@ -440,6 +440,15 @@ class InnerLayerTraining:
         self._restarting: threading.Thread | None = None
         self._debug_next = ""
 
+    @classmethod
+    def for_params(cls, p, net, seed: int, lockstep: bool) -> "InnerLayerTraining":
+        """From a controller's params (sizes, activations, lr, beta, batch_size,
+        epochs, trainer, apply_delay_ms, trainer_timeout_s) and its FeatureNet."""
+        cfg = TrainConfig(sizes=tuple(p.sizes), activations=tuple(p.activations), lr=p.lr, beta=p.beta,
+                          batch_size=p.batch_size, epochs=p.epochs, seed=seed)
+        return cls(p.trainer, cfg, net.get_weights, int(p.apply_delay_ms * 1000), wait=lockstep,
+                   timeout_s=p.trainer_timeout_s)
+
     @property
     def pending(self) -> bool:
         return self.rule.t_fill_us is not None

@@ -1,7 +1,5 @@
 """Unit tests of DNAC's equations, one per equation of the paper."""
 
-import math
-
 import numpy as np
 import pytest
 import torch
@@ -9,7 +7,7 @@ import torch
 from dnacd.control import make_controller
 from dnacd.control.dnac import DNAC, DNACParams
 from dnacd.control.features import FeatureNet
-from dnacd.control.trainer import (InlineTrainer, TorchTrainerCore, TrainConfig, TrainJob, batch_plan,
+from dnacd.control.trainer import (TorchTrainerCore, TrainConfig, TrainJob, batch_plan,
                                    smooth_l1)
 
 

@@ -2,7 +2,6 @@
 (both sign, both verify), and what each side does with frames that are not
 signed with its key."""
 
-import os
 from pathlib import Path
 
 import pytest
