@@ -1,5 +1,7 @@
 """Rerun telemetry and the live dashboard (issue 6); docs/telemetry.md.
 
+rerun itself runs in a worker process (:mod:`.worker`); see :mod:`.telemetry`.
+
 Public API: :class:`Telemetry` (``Telemetry.from_config(section)``),
 :class:`OffTelemetry`, :class:`TelemetryConfig`, :func:`parse_section`,
 :class:`TelemetryConfigError`, :class:`TelemetryError`, :func:`make_blueprint`,
@@ -7,11 +9,18 @@ Public API: :class:`Telemetry` (``Telemetry.from_config(section)``),
 :mod:`dnacd.telemetry.entities`.
 """
 
-from .blueprint import make_blueprint
-from .config import MODES, TelemetryConfig, TelemetryConfigError, parse_section
-from .sink import TelemetryError
+from .config import MODES, TelemetryConfig, TelemetryConfigError, TelemetryError, parse_section
 from .telemetry import OffTelemetry, Telemetry
 
+# Nothing here imports rerun: the daemon process must not load it (the worker
+# process does); make_blueprint and read_rrd import it on first use.
+
+
+def make_blueprint(window_s: float = 30.0):
+    """The dnacd dashboard blueprint; see :mod:`dnacd.telemetry.blueprint` (imports rerun)."""
+    from .blueprint import make_blueprint as _make
+
+    return _make(window_s)
 
 
 def read_rrd(path: str):

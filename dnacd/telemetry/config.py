@@ -19,6 +19,13 @@ class TelemetryConfigError(ValueError):
     """A bad ``[telemetry]`` key or value; the message says which and why."""
 
 
+class TelemetryError(RuntimeError):
+    """The telemetry sink could not be opened; the message says why and what to do.
+
+    (Defined here, not in :mod:`.sink`, so the daemon can name it without importing rerun.)
+    """
+
+
 @dataclass(frozen=True)
 class TelemetryConfig:
     """Validated ``[telemetry]`` settings.

@@ -1,4 +1,4 @@
-"""Opening the rerun sink a mode asks for, on a dedicated RecordingStream.
+"""Opening the rerun sink a mode asks for, on a dedicated RecordingStream (worker process only).
 
 Contract: :func:`open_sink` takes a validated :class:`TelemetryConfig` whose
 mode is not "off" and a fresh ``rerun.RecordingStream``, attaches the sink and
@@ -33,17 +33,13 @@ from urllib.parse import quote
 
 import rerun as rr
 
-from .config import TelemetryConfig
+from .config import TelemetryConfig, TelemetryError
 
 log = logging.getLogger("dnacd.telemetry")
 
 # The gRPC server keeps this much for viewers that connect late, then drops the oldest.
 SERVER_MEMORY_LIMIT = "256MiB"
 WEB_CHILD_START_TIMEOUT_S = 15.0
-
-
-class TelemetryError(RuntimeError):
-    """The telemetry sink could not be opened; the message says why and what to do."""
 
 
 @dataclass

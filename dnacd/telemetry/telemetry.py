@@ -1,16 +1,24 @@
-"""The telemetry object the control task talks to, and its sender thread.
+"""The telemetry object the control task talks to, its sender thread, and the worker process.
 
 Contract (agreed interface): the control task calls ``step`` once per
 control step and ``event`` / ``training`` / ``link_rates`` / ``pose`` when it
 has them. Each call only appends one tuple to a bounded ring (O(1), no
 rerun call, no lock, never blocks, never raises). A daemon thread wakes at
-``rate_hz``, drains the rings and sends them to rerun in columns
-(``send_columns``): one call per entity per flush instead of one per sample.
-When the sender is slower than the producer (a sink that blocks, e.g. a gRPC
-viewer that went away), the rings overwrite their oldest rows and count them
-as dropped; the control task never notices. ``close`` flushes and stops the
-thread in bounded time even if the sink hangs (the thread is a daemon and is
-abandoned after the join timeout).
+``rate_hz``, drains the rings, turns them into numeric columns and ships
+them, non-blocking, over a socket to a child process
+(:mod:`.worker`, ``python -m dnacd.telemetry.worker``) that owns the rerun
+RecordingStream and makes every rerun call. The daemon process never
+imports rerun: rerun's native calls hold the GIL for a large share of each
+second, which the control loop would otherwise wait for.
+
+Losses are counted, never waited for: when the sender is slower than the
+producer the rings overwrite their oldest rows; when the worker falls
+behind (its socket and a bounded out-buffer are full) a whole flush is
+dropped; when the worker dies (crash, kill) the error shows in ``stats()``
+(``last_error``, ``worker_alive``) and every later row counts as dropped;
+the control task notices none of it. ``close`` flushes, asks the worker to
+finalize its sink (an .rrd gets its footer) and returns within about
+``timeout_s`` whatever the worker does (it is killed at the deadline).
 
 Units in: angles [rad], rates [rad/s], torques [normalized], FCU time [us].
 What is logged where (and in which unit) is in :mod:`.entities`.
@@ -20,29 +28,32 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import select
+import socket
+import subprocess
+import sys
 import threading
 import time
-from collections import deque
 
 import numpy as np
-import rerun as rr
 
-from . import entities as E
-from .blueprint import make_blueprint
-from .config import TelemetryConfig, parse_section
+from .config import TelemetryConfig, TelemetryError, parse_section
 from .ring import Ring
-from .sink import SinkHandle, TelemetryError, open_sink
+from .wire import Reader, WireError, frame
 
 log = logging.getLogger("dnacd.telemetry")
 
 _NAN = float("nan")
-_RAD2DEG = 180.0 / math.pi
 _STEP_COLS = 14  # t_us, wall_s, x0, x1, xd0, xd1, ua0, ua1, ut0, ut1, f0, f1, w_norm, authority
 _POSE_COLS = 12  # t_us, wall_s, pos(3), vel(3), quat xyzw(4)  (target path kept aside)
 PATH_MIN_DT_S = 0.1  # path decimation [s of FCU time]
 PATH_MAX_POINTS = 6000  # path length bound [points] (10 min at 10 Hz)
 PATH_SEND_PERIOD_S = 1.0  # re-send the whole path strip at most this often [s wall]
 CLOSE_TIMEOUT_S = 3.0
+WORKER_START_TIMEOUT_S = 30.0  # import rerun + open the sink (serve waits for its web child) [s]
+MAX_OUTBUF_BYTES = 16 * 1024 * 1024  # bytes queued for a slow worker before flushes are dropped
+_PKG_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 # Colours of the series (RGB); the browser test looks for them in the screenshot.
 COLOR_ACTUAL = (31, 119, 255)
@@ -120,14 +131,15 @@ class OffTelemetry:
         return {"mode": "off", "sink": "off" if self.error is None else f"off (failed: {self.error})",
                 "urls": {}, "sent_rows": 0, "dropped_rows": 0, "flushes": 0,
                 "errors": 0 if self.error is None else 1, "last_error": self.error, "pending_rows": 0,
-                "bad_rows": 0, "max_flush_ms": 0.0, "sender_alive": False}
+                "bad_rows": 0, "max_flush_ms": 0.0, "sender_alive": False, "worker_pid": None,
+                "worker_alive": False, "rerun_in_process": "rerun_bindings" in sys.modules}
 
     def close(self, timeout_s: float = CLOSE_TIMEOUT_S) -> None:
         pass
 
 
 class Telemetry:
-    """Rerun telemetry; build it with :meth:`from_config`. See the module docstring."""
+    """Rerun telemetry through a worker process; build it with :meth:`from_config`. See the module docstring."""
 
     # -- construction ---------------------------------------------------------
     @staticmethod
@@ -137,10 +149,10 @@ class Telemetry:
 
         A bad key or value raises :class:`~.config.TelemetryConfigError`. If the
         sink cannot be opened (no display for spawn, unwritable path, port in
-        use), ``strict=True`` raises :class:`TelemetryError`; otherwise (the
-        daemon's default: telemetry must never keep a vehicle from flying) the
-        error is logged and an :class:`OffTelemetry` carrying it in ``error``
-        and ``stats()`` is returned.
+        use, the worker process cannot start), ``strict=True`` raises
+        :class:`TelemetryError`; otherwise (the daemon's default: telemetry must
+        never keep a vehicle from flying) the error is logged and an
+        :class:`OffTelemetry` carrying it in ``error`` and ``stats()`` is returned.
         """
         cfg = parse_section(section)
         if cfg.mode == "off":
@@ -170,29 +182,88 @@ class Telemetry:
         self._time = time.time
         self._bad_inputs = 0
         # Sender-side state (touched only by the sender thread, read by stats()).
-        self._sent_rows = 0
         self._bad_rows = 0
         self._flushes = 0
         self._errors = 0
         self._last_error: str | None = None
         self._max_flush_s = 0.0
-        self._path: deque = deque(maxlen=PATH_MAX_POINTS)
-        self._target_path: deque = deque(maxlen=PATH_MAX_POINTS)
-        self._path_last_t = -1e18
-        self._target_last_t = -1e18
-        self._path_dirty = False
-        self._path_sent_wall = 0.0
-        self._link_names: set[str] = set()
+        self._shipped_rows = 0  # rows handed to the worker (accepted into the out-buffer)
+        self._lost_rows = 0  # rows dropped after leaving the rings (worker behind or dead)
+        self._dropped_batches = 0
+        self._worker: dict = {}  # the worker's last report (see worker.Sender.counters)
+        self._worker_closed = False  # the worker's final report arrived
+        self._worker_dead: str | None = None
+        self._outbuf = bytearray()
+        self._reader = Reader()
 
-        kw = {"recording_id": recording_id} if recording_id else {}
-        self._rec = rr.RecordingStream(application_id, **kw)
-        self._handle: SinkHandle = open_sink(cfg, self._rec)
-        self.urls = dict(self._handle.urls)
-        log.info("telemetry: %s", self._handle.description)
+        self._proc, self._sock, desc, urls = self._start_worker(application_id, recording_id)
+        self._description = desc
+        self.urls = dict(urls)
+        log.info("telemetry: %s (worker pid %d)", desc, self._proc.pid)
         self._stop = threading.Event()
+        self._deadline = math.inf
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="dnacd-telemetry", daemon=True)
         self._thread.start()
+
+    def _start_worker(self, application_id: str, recording_id: str | None):
+        """Start the worker, send it the config, wait for its ready/error answer (bounded)."""
+        mine, theirs = socket.socketpair()
+        env = dict(os.environ)
+        env["PYTHONPATH"] = _PKG_ROOT + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        try:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "dnacd.telemetry.worker", "--fd", str(theirs.fileno())],
+                pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, env=env)
+        except OSError as e:
+            mine.close()
+            raise TelemetryError(f"telemetry: cannot start the worker process ({sys.executable}): {e}") from e
+        finally:
+            theirs.close()
+        cfg = {k: getattr(self.cfg, k) for k in self.cfg.__dataclass_fields__}
+        try:
+            mine.sendall(frame(("init", cfg, application_id, recording_id)))
+            deadline = time.monotonic() + WORKER_START_TIMEOUT_S
+            reply = None
+            while reply is None:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TelemetryError(f"telemetry: the worker process did not open the {self.cfg.mode} sink "
+                                         f"within {WORKER_START_TIMEOUT_S:.0f} s")
+                mine.settimeout(min(left, 0.5))
+                try:
+                    data = mine.recv(65536)
+                except TimeoutError:
+                    continue
+                if not data:
+                    rc = proc.wait(5)
+                    raise TelemetryError(f"telemetry: the worker process exited with code {rc} before opening "
+                                         "the sink (see its messages in the daemon's stderr)")
+                self._reader.feed(data)
+                msgs = self._reader.messages()
+                if msgs:
+                    reply = msgs[0]
+            if reply[0] == "error":
+                raise TelemetryError(reply[1])
+            if reply[0] != "ready":
+                raise TelemetryError(f"telemetry: unexpected worker answer {reply!r:.100}")
+        except (TelemetryError, OSError, WireError, subprocess.TimeoutExpired) as e:
+            mine.close()
+            self._kill(proc)
+            if isinstance(e, TelemetryError):
+                raise
+            raise TelemetryError(f"telemetry: talking to the worker process failed: {e}") from e
+        mine.setblocking(False)
+        return proc, mine, reply[1], reply[2]
+
+    @staticmethod
+    def _kill(proc: subprocess.Popen) -> None:
+        if proc.poll() is None:
+            proc.kill()
+        try:
+            proc.wait(2.0)
+        except subprocess.TimeoutExpired:
+            log.error("telemetry: worker pid %d did not exit after SIGKILL", proc.pid)
 
     # -- producer side (control task): O(1), never blocks, never raises --------
     def step(self, t_fcu_us, x, x_d, u_add, u_total, f_hat, w_norm, authority) -> None:
@@ -249,231 +320,252 @@ class Telemetry:
             self._bad_inputs += 1
 
     # -- status ----------------------------------------------------------------
+    def _in_flight(self) -> int:
+        if self._worker_dead is not None or self._worker_closed:
+            return 0
+        w = self._worker
+        return max(self._shipped_rows - w.get("sent_rows", 0) - w.get("failed_rows", 0), 0)
+
     def stats(self) -> dict:
-        """Counters: sent/dropped rows (all streams), flushes, sink, errors."""
+        """Counters: sent/dropped rows (all streams), flushes, sink, errors, the worker process.
+
+        sent_rows: rows the worker handed to rerun; dropped_rows: rows lost
+        anywhere (ring overwrite, worker behind or dead, rerun refused them);
+        pending_rows: in the rings or on their way to the worker;
+        rerun_in_process: whether rerun's native library is loaded in *this*
+        process (False in the daemon: only the worker loads it).
+        """
+        w = self._worker
+        sink = self._description
+        if self._worker_dead is not None:
+            sink = f"{sink}; worker failed: {self._worker_dead}"
         return {
             "mode": self.mode,
-            "sink": self._handle.description,
+            "sink": sink,
             "urls": dict(self.urls),
-            "sent_rows": self._sent_rows,
-            "dropped_rows": sum(r.dropped for r in self._rings),
+            "sent_rows": w.get("sent_rows", 0),
+            "dropped_rows": sum(r.dropped for r in self._rings) + self._lost_rows + w.get("failed_rows", 0),
+            "dropped_batches": self._dropped_batches,
             "flushes": self._flushes,
-            "errors": self._errors,
-            "last_error": self._last_error,
-            "pending_rows": sum(r.pending() for r in self._rings),
+            "errors": self._errors + w.get("errors", 0),
+            "last_error": self._last_error or w.get("last_error"),
+            "pending_rows": sum(r.pending() for r in self._rings) + self._in_flight(),
             "bad_rows": self._bad_rows + self._bad_inputs,
             "max_flush_ms": round(self._max_flush_s * 1e3, 3),
+            "worker_max_batch_ms": w.get("max_batch_ms", 0.0),
             "sender_alive": self._thread.is_alive(),
+            "worker_pid": self._proc.pid,
+            "worker_alive": self._proc.poll() is None and self._worker_dead is None,
+            "rerun_in_process": "rerun_bindings" in sys.modules,
         }
 
     def close(self, timeout_s: float = CLOSE_TIMEOUT_S) -> None:
-        """Flush what is buffered, close the sink, stop the thread; returns within ~timeout_s."""
+        """Flush what is buffered, let the worker finalize its sink, stop both; returns within ~timeout_s."""
         if self._closed:
             return
         self._closed = True
+        self._deadline = time.monotonic() + max(timeout_s - 0.3, 0.1)
         self._stop.set()
         self._thread.join(timeout_s)
         if self._thread.is_alive():
-            log.warning("telemetry: sender still blocked in the sink after %.1f s; abandoning it", timeout_s)
-        self._handle.close()
+            log.warning("telemetry: sender thread still busy after %.1f s; abandoning it", timeout_s)
+        if self._proc.poll() is None:
+            try:
+                self._proc.wait(max(self._deadline - time.monotonic(), 0.05))
+            except subprocess.TimeoutExpired:
+                log.warning("telemetry: worker pid %d did not finish within %.1f s; killing it",
+                            self._proc.pid, timeout_s)
+                self._kill(self._proc)
+        if not self._worker_closed:
+            self._lost_rows += max(self._shipped_rows - self._worker.get("sent_rows", 0)
+                                   - self._worker.get("failed_rows", 0), 0)
+            self._shipped_rows = 0
+            self._worker = {**self._worker, "failed_rows": 0, "sent_rows": self._worker.get("sent_rows", 0)}
+            self._worker_closed = True
+        try:
+            self._sock.close()
+        except OSError:
+            pass
 
     # -- sender thread -----------------------------------------------------------
     def _run(self) -> None:
         period = 1.0 / self.cfg.rate_hz
-        try:
-            self._send_static()
-        except Exception as e:
-            self._note_error(e)
         while not self._stop.is_set():
             t0 = time.monotonic()
             self._flush_once()
             busy = time.monotonic() - t0
-            # Keep at least a fifth of the period idle so a slow sink cannot hog the GIL.
+            # Keep at least a fifth of the period idle so the sender cannot hog the GIL.
             self._stop.wait(max(period - busy, 0.2 * period))
         self._flush_once()
         try:
-            self._send_path(force=True)
-            # disconnect() finalizes an .rrd (footer) and closes gRPC connections.
-            self._rec.flush(timeout_sec=1.0)
-        except Exception as e:
-            self._note_error(e)
-        try:
-            self._rec.disconnect()
+            self._finish_worker()
         except Exception as e:
             self._note_error(e)
 
-    def _note_error(self, e: BaseException) -> None:
+    def _note_error(self, e: BaseException | str) -> None:
         self._errors += 1
-        msg = f"{type(e).__name__}: {e}"
+        msg = e if isinstance(e, str) else f"{type(e).__name__}: {e}"
         if self._errors <= 3 or self._errors % 1000 == 0:
-            log.warning("telemetry: send failed (%d so far): %s", self._errors, msg)
+            log.warning("telemetry: %s (%d errors so far)", msg, self._errors)
         self._last_error = msg
+
+    def _worker_failed(self, why: str) -> None:
+        """The worker is gone: say so once; rows in flight and from now on count as dropped."""
+        if self._worker_dead is not None:
+            return
+        try:
+            rc = self._proc.wait(0.5)
+        except subprocess.TimeoutExpired:
+            rc = None
+            self._kill(self._proc)
+        reason = f"telemetry worker pid {self._proc.pid} {why} (exit code {rc}); telemetry rows are now dropped"
+        self._lost_rows += self._in_flight()
+        self._worker_dead = reason
+        self._outbuf.clear()
+        log.error("%s", reason)
+        self._note_error(reason)
+
+    def _poll_worker(self) -> None:
+        """Read the worker's reports without blocking; notice its death."""
+        if self._worker_dead is not None or self._worker_closed:
+            return
+        try:
+            while True:
+                data = self._sock.recv(1 << 16)
+                if not data:
+                    self._worker_failed("closed its socket")
+                    return
+                self._reader.feed(data)
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError as e:
+            self._worker_failed(f"socket error {e}")
+            return
+        try:
+            for m in self._reader.messages():
+                if m[0] in ("report", "closed"):
+                    self._worker = m[1]
+                    if m[0] == "closed":
+                        self._worker_closed = True
+        except (WireError, Exception) as e:  # a corrupt stream means a broken worker
+            self._worker_failed(f"sent a corrupt message ({e})")
+            return
+        if self._proc.poll() is not None and not self._worker_closed:
+            self._worker_failed("exited")
+
+    def _pump(self) -> None:
+        """Write as much of the out-buffer as the socket takes now (never blocks)."""
+        while self._outbuf and self._worker_dead is None:
+            try:
+                k = self._sock.send(self._outbuf)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as e:
+                self._worker_failed(f"socket error {e}")
+                return
+            del self._outbuf[:k]
 
     def _flush_once(self) -> None:
         t0 = time.monotonic()
-        for fn in (self._send_steps, self._send_events, self._send_training, self._send_rates,
-                   self._send_poses, self._send_path):
-            try:
-                fn()
-            except Exception as e:
-                self._note_error(e)
+        self._poll_worker()
+        try:
+            batch, n = self._drain_batch()
+        except Exception as e:  # never let one odd row stop the sender
+            self._note_error(e)
+            batch, n = None, 0
+        if batch is not None:
+            if self._worker_dead is not None or self._worker_closed:
+                self._lost_rows += n
+            else:
+                data = frame(("batch", batch))
+                if len(self._outbuf) + len(data) > MAX_OUTBUF_BYTES:
+                    self._lost_rows += n  # the worker is behind: drop this flush, never wait
+                    self._dropped_batches += 1
+                else:
+                    self._outbuf += data
+                    self._shipped_rows += n
+        self._pump()
         self._flushes += 1
         self._max_flush_s = max(self._max_flush_s, time.monotonic() - t0)
 
-    def _send_static(self) -> None:
-        rec = self._rec
-        rec.send_blueprint(make_blueprint(), make_active=True, make_default=True)
-        style = {"actual": COLOR_ACTUAL, "target": COLOR_TARGET, "error": COLOR_ERROR}
-        for axis in E.AXES:
-            for kind, path in (("actual", E.TRACKING_ACTUAL), ("target", E.TRACKING_TARGET),
-                               ("error", E.TRACKING_ERROR)):
-                rec.log(path.format(axis=axis), rr.SeriesLines(colors=style[kind], names=f"{axis} {kind} [deg]",
-                                                               widths=2.0), static=True)
-            rec.log(E.OFFSET_ADDED.format(axis=axis), rr.SeriesLines(colors=COLOR_ADDED if axis == "roll" else
-                                                                     (20, 140, 60), names=f"{axis} added", widths=2.0),
-                    static=True)
-            rec.log(E.OFFSET_TOTAL.format(axis=axis), rr.SeriesLines(colors=COLOR_TOTAL if axis == "roll" else
-                                                                     (110, 50, 160), names=f"{axis} total", widths=2.0),
-                    static=True)
-            rec.log(E.F_HAT.format(axis=axis), rr.SeriesLines(names=f"f_hat {axis} [rad/s]", widths=2.0), static=True)
-        rec.log(E.W_NORM, rr.SeriesLines(names="|W_hat|", widths=2.0), static=True)
-        rec.log(E.LOSS, rr.SeriesLines(names="loss", widths=2.0), static=True)
-        rec.log(E.AUTHORITY, rr.SeriesLines(names="authority", colors=(240, 200, 40), widths=2.0), static=True)
-        rec.log(E.WORLD, rr.ViewCoordinates.FRD, static=True)  # NED: x north, y east, z down
-        rec.log(E.VEHICLE_BODY, rr.Boxes3D(half_sizes=[0.2, 0.2, 0.04], colors=(200, 200, 200)), static=True)
-        rec.log(E.VEHICLE_NOSE, rr.Arrows3D(vectors=[0.4, 0.0, 0.0], colors=(255, 60, 60)), static=True)
-
-    @staticmethod
-    def _indexes(a: np.ndarray) -> list:
-        return [rr.TimeColumn(E.TIMELINE_FCU, duration=a[:, 0] * 1e-6),
-                rr.TimeColumn(E.TIMELINE_WALL, timestamp=a[:, 1])]
-
-    def _send_steps(self) -> None:
-        rows = self._steps.drain()
-        if not rows:
+    def _finish_worker(self) -> None:
+        """At close: send what is left and ``close``, wait for the final report until the deadline."""
+        if self._worker_dead is not None:
             return
-        a, bad = _to_float_rows(rows, _STEP_COLS)
-        self._bad_rows += bad
-        if len(a) == 0:
-            return
-        idx = self._indexes(a)
-        send = self._rec.send_columns
-        deg = a[:, 2:6] * _RAD2DEG
-        for i, axis in enumerate(E.AXES):
-            x, xd = deg[:, i], deg[:, 2 + i]
-            send(E.TRACKING_ACTUAL.format(axis=axis), idx, rr.Scalars.columns(scalars=x))
-            send(E.TRACKING_TARGET.format(axis=axis), idx, rr.Scalars.columns(scalars=xd))
-            send(E.TRACKING_ERROR.format(axis=axis), idx, rr.Scalars.columns(scalars=x - xd))
-            send(E.OFFSET_ADDED.format(axis=axis), idx, rr.Scalars.columns(scalars=a[:, 6 + i]))
-            send(E.OFFSET_TOTAL.format(axis=axis), idx, rr.Scalars.columns(scalars=a[:, 8 + i]))
-        if not np.isnan(a[:, 10]).all():
-            send(E.F_HAT.format(axis="roll"), idx, rr.Scalars.columns(scalars=a[:, 10]))
-            send(E.F_HAT.format(axis="pitch"), idx, rr.Scalars.columns(scalars=a[:, 11]))
-        if not np.isnan(a[:, 12]).all():
-            send(E.W_NORM, idx, rr.Scalars.columns(scalars=a[:, 12]))
-        send(E.AUTHORITY, idx, rr.Scalars.columns(scalars=a[:, 13]))
-        self._sent_rows += len(a)
-
-    def _send_events(self) -> None:
-        rows = self._events.drain()
-        if not rows:
-            return
-        good = []
-        for t, wall, level, text in rows:
+        self._outbuf += frame(("close",))
+        while time.monotonic() < self._deadline and self._worker_dead is None and not self._worker_closed:
+            want_w = [self._sock] if self._outbuf else []
             try:
-                good.append((float(t), float(wall), _level(level), str(text)[:4000]))
-            except (TypeError, ValueError):
-                self._bad_rows += 1
-        if not good:
-            return
-        a = np.array([(g[0], g[1]) for g in good])
-        self._rec.send_columns(E.WATCHDOG_LOG, self._indexes(a),
-                               rr.TextLog.columns(text=[g[3] for g in good], level=[g[2] for g in good]))
-        self._sent_rows += len(good)
+                r, w, _ = select.select([self._sock], want_w, [], max(min(self._deadline - time.monotonic(), 0.1), 0))
+            except (OSError, ValueError):
+                return
+            if w:
+                self._pump()
+            if r:
+                self._poll_worker()
 
-    def _send_training(self) -> None:
-        rows = self._train.drain()
-        if not rows:
-            return
-        a, bad = _to_float_rows(rows, 4)
-        self._bad_rows += bad
-        if len(a) == 0:
-            return
-        idx = self._indexes(a) + [rr.TimeColumn(E.TIMELINE_CYCLE, sequence=a[:, 2].astype(np.int64))]
-        self._rec.send_columns(E.LOSS, idx, rr.Scalars.columns(scalars=a[:, 3]))
-        self._sent_rows += len(a)
-
-    def _send_rates(self) -> None:
-        rows = self._rates.drain()
-        if not rows:
-            return
-        per_msg: dict[str, list] = {}
-        for t, wall, rates in rows:
-            for name, v in rates.items():
-                if isinstance(v, dict):
-                    v = v.get("rate_hz")
+    def _drain_batch(self) -> tuple[dict | None, int]:
+        """Drain every ring into numeric columns for the worker (see worker.Sender.send_batch)."""
+        b: dict = {}
+        n = 0
+        rows = self._steps.drain()
+        if rows:
+            a, bad = _to_float_rows(rows, _STEP_COLS)
+            self._bad_rows += bad
+            if len(a):
+                b["steps"] = a
+                n += len(a)
+        rows = self._events.drain()
+        if rows:
+            good = []
+            for t, wall, level, text in rows:
                 try:
-                    per_msg.setdefault(str(name), []).append((float(t), float(wall), float(v)))
+                    good.append((float(t), float(wall), _level(level), str(text)[:4000]))
                 except (TypeError, ValueError):
                     self._bad_rows += 1
-        for name, vals in per_msg.items():
-            a = np.array(vals)
-            safe = "".join(c if (c.isalnum() or c == "_") else "_" for c in name) or "_"
-            if safe not in self._link_names:
-                self._link_names.add(safe)
-                self._rec.log(E.LINK_RATE.format(msg=safe), rr.SeriesLines(names=f"{safe} [Hz]"), static=True)
-            self._rec.send_columns(E.LINK_RATE.format(msg=safe), self._indexes(a),
-                                   rr.Scalars.columns(scalars=a[:, 2]))
-        self._sent_rows += len(rows)
-
-    def _send_poses(self) -> None:
-        rows = self._poses.drain()
-        trows = self._targets.drain()
-        for t, n, e, d in trows:
+            if good:
+                b["events"] = good
+                n += len(good)
+        rows = self._train.drain()
+        if rows:
+            a, bad = _to_float_rows(rows, 4)
+            self._bad_rows += bad
+            if len(a):
+                b["train"] = a
+                n += len(a)
+        rows = self._rates.drain()
+        if rows:
+            good = []
+            for t, wall, rates in rows:
+                clean = {}
+                for name, v in rates.items():
+                    if isinstance(v, dict):
+                        v = v.get("rate_hz")
+                    try:
+                        clean[str(name)] = float(v)
+                    except (TypeError, ValueError):
+                        self._bad_rows += 1
+                try:
+                    good.append((float(t), float(wall), clean))
+                except (TypeError, ValueError):
+                    self._bad_rows += 1
+            if good:
+                b["rates"] = good
+                n += len(good)
+        targets = []
+        for t, tn, te, td in self._targets.drain():
             try:
-                t_s = float(t) * 1e-6
-                if t_s - self._target_last_t >= PATH_MIN_DT_S or t_s < self._target_last_t:
-                    self._target_path.append((float(n), float(e), float(d)))
-                    self._target_last_t = t_s
-                    self._path_dirty = True
+                targets.append((float(t) * 1e-6, float(tn), float(te), float(td)))
             except (TypeError, ValueError):
                 self._bad_rows += 1
-        if not rows:
-            return
-        a, bad = _to_float_rows(rows, _POSE_COLS)
-        self._bad_rows += bad
-        a = a[np.isfinite(a[:, :8]).all(axis=1)]
-        if len(a) == 0:
-            return
-        # Missing or degenerate quaternions become identity (drawn level).
-        q = np.nan_to_num(a[:, 8:12], nan=0.0, posinf=0.0, neginf=0.0)
-        qn = np.linalg.norm(q, axis=1, keepdims=True)
-        q = np.where(qn > 1e-9, q / np.maximum(qn, 1e-12), np.array([0.0, 0.0, 0.0, 1.0]))
-        idx = self._indexes(a)
-        self._rec.send_columns(E.VEHICLE, idx, rr.Transform3D.columns(translation=a[:, 2:5], quaternion=q))
-        self._rec.send_columns(E.VELOCITY, idx, rr.Arrows3D.columns(origins=a[:, 2:5], vectors=a[:, 5:8]))
-        for row in a:
-            t_s = row[0] * 1e-6
-            if t_s - self._path_last_t >= PATH_MIN_DT_S or t_s < self._path_last_t:
-                self._path.append((row[2], row[3], row[4]))
-                self._path_last_t = t_s
-                self._path_dirty = True
-        self._last_pose_t = (a[-1, 0], a[-1, 1])
-        self._sent_rows += len(a)
-
-    def _send_path(self, force: bool = False) -> None:
-        if not self._path_dirty:
-            return
-        now = time.monotonic()
-        if not force and now - self._path_sent_wall < PATH_SEND_PERIOD_S:
-            return
-        self._path_sent_wall = now
-        self._path_dirty = False
-        t_us, wall = getattr(self, "_last_pose_t", (0.0, self._time()))
-        self._rec.set_time(E.TIMELINE_FCU, duration=t_us * 1e-6)
-        self._rec.set_time(E.TIMELINE_WALL, timestamp=wall)
-        if len(self._path) >= 2:
-            self._rec.log(E.PATH, rr.LineStrips3D([np.array(self._path)], colors=(60, 160, 255), radii=0.02))
-        if len(self._target_path) >= 2:
-            self._rec.log(E.TARGET_PATH, rr.LineStrips3D([np.array(self._target_path)], colors=(255, 160, 20),
-                                                          radii=0.015))
+        if targets:
+            b["targets"] = targets
+        rows = self._poses.drain()
+        if rows:
+            a, bad = _to_float_rows(rows, _POSE_COLS)
+            self._bad_rows += bad
+            a = a[np.isfinite(a[:, :8]).all(axis=1)]
+            if len(a):
+                b["poses"] = a
+                n += len(a)
+        return (b if b else None), n
