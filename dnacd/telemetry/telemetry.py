@@ -376,11 +376,8 @@ class Telemetry:
                 log.warning("telemetry: worker pid %d did not finish within %.1f s; killing it",
                             self._proc.pid, timeout_s)
                 self._kill(self._proc)
-        if not self._worker_closed:
-            self._lost_rows += max(self._shipped_rows - self._worker.get("sent_rows", 0)
-                                   - self._worker.get("failed_rows", 0), 0)
-            self._shipped_rows = 0
-            self._worker = {**self._worker, "failed_rows": 0, "sent_rows": self._worker.get("sent_rows", 0)}
+        if not self._worker_closed:  # no final report: what it had not confirmed is lost
+            self._lost_rows += self._in_flight()
             self._worker_closed = True
         try:
             self._sock.close()
@@ -429,28 +426,35 @@ class Telemetry:
         """Read the worker's reports without blocking; notice its death."""
         if self._worker_dead is not None or self._worker_closed:
             return
+        eof = None
         try:
             while True:
                 data = self._sock.recv(1 << 16)
                 if not data:
-                    self._worker_failed("closed its socket")
-                    return
+                    eof = "closed its socket"
+                    break
                 self._reader.feed(data)
         except (BlockingIOError, InterruptedError):
             pass
         except OSError as e:
-            self._worker_failed(f"socket error {e}")
-            return
-        try:
+            eof = f"socket error {e}"
+        try:  # parse before judging an EOF: the final report may precede it
             for m in self._reader.messages():
                 if m[0] in ("report", "closed"):
                     self._worker = m[1]
                     if m[0] == "closed":
+                        if not self._closed:  # it stopped on its own (SIGTERM): a failure to report
+                            self._worker_failed("stopped before close() (terminated?)")
+                            return
                         self._worker_closed = True
-        except (WireError, Exception) as e:  # a corrupt stream means a broken worker
+        except Exception as e:  # a corrupt stream (WireError, bad pickle) means a broken worker
             self._worker_failed(f"sent a corrupt message ({e})")
             return
-        if self._proc.poll() is not None and not self._worker_closed:
+        if self._worker_closed:
+            return
+        if eof is not None:
+            self._worker_failed(eof)
+        elif self._proc.poll() is not None:
             self._worker_failed("exited")
 
     def _pump(self) -> None:

@@ -248,7 +248,7 @@ def _orphan_watchdog(ppid: int) -> None:
             os._exit(3)
 
 
-class _Term(Exception):
+class _Term(BaseException):  # not an Exception: send_batch's error handling must not swallow it
     pass
 
 

@@ -123,3 +123,27 @@ def test_killed_worker_is_reported_and_the_producer_carries_on(tmp_path):
         c0 = time.monotonic()
         tel.close(timeout_s=2.0)
         assert time.monotonic() - c0 < 3.0
+
+
+def test_terminated_worker_finalizes_its_file_and_is_reported(tmp_path):
+    """SIGTERM (e.g. systemd stopping the whole cgroup) lets the worker finish a readable .rrd."""
+    path = tmp_path / "term.rrd"
+    tel = Telemetry.from_config({"mode": "save", "path": str(path), "rate_hz": 50}, strict=True)
+    try:
+        for k in range(2000):
+            tel.step(k * DT_US, (0.1, 0.2), (0, 0), (0, 0), (0, 0), None, None, 1.0)
+            if k % 200 == 0:
+                time.sleep(0.02)
+        time.sleep(0.3)
+        os.kill(tel.stats()["worker_pid"], signal.SIGTERM)
+        deadline = time.monotonic() + 10
+        while tel.stats()["worker_alive"] and time.monotonic() < deadline:
+            time.sleep(0.05)
+        st = tel.stats()
+        assert not st["worker_alive"] and "stopped before close()" in st["last_error"], st
+    finally:
+        tel.close()
+    st = tel.stats()
+    assert st["sent_rows"] + st["dropped_rows"] == 2000 and st["sent_rows"] > 0, st
+    roll = read_rrd(str(path))[E.TRACKING_ACTUAL.format(axis="roll")]
+    assert len(roll.t_fcu_s) == st["sent_rows"]
