@@ -15,7 +15,8 @@ flushes, finalizes the sink (an .rrd gets its footer), sends a last report
 and exits 0. SIGTERM does the same; SIGINT is ignored (a Ctrl-C in the
 daemon's terminal must go through the daemon's own shutdown). If the
 parent goes away while the worker is stuck inside rerun, a watchdog thread
-exits the process after ORPHAN_GRACE_S.
+exits the process after ORPHAN_GRACE_S. The worker drops to SCHED_OTHER and
+nice +WORKER_NICE at start: telemetry yields the CPU to control.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ log = logging.getLogger("dnacd.telemetry.worker")
 _RAD2DEG = 180.0 / np.pi
 REPORT_PERIOD_S = 0.2
 ORPHAN_GRACE_S = 5.0
+WORKER_NICE = 10  # added to the inherited nice value (the trainer worker uses 5)
 
 
 class Sender:
@@ -256,9 +258,26 @@ def _on_term(signum, frame_):
     raise _Term()
 
 
+def _step_aside() -> None:
+    """Leave any realtime class inherited from a SCHED_FIFO daemon and nice down.
+
+    Telemetry must never compete with the control loop for a core: as
+    SCHED_FIFO (children inherit it) the worker would share the loop's
+    priority, and as a normal process on a 2-core machine its CPU shows up
+    as the loop's scheduling latency.
+    """
+    try:
+        if hasattr(os, "sched_setscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        os.nice(WORKER_NICE)
+    except OSError as e:
+        log.warning("could not lower the worker's priority: %s", e)
+
+
 def serve(sock: socket.socket) -> int:
     """The worker's main loop over ``sock``; returns the exit code. See the module docstring."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _step_aside()
     threading.Thread(target=_orphan_watchdog, args=(os.getppid(),), daemon=True).start()
     reader = Reader()
     msgs: list = []
