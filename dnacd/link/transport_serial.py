@@ -99,16 +99,7 @@ class SerialTransport:
         if self.fd is None:
             return
         log.warning("serial %s lost (%s); reopening with backoff", self.endpoint.device, why)
-        try:
-            self._loop.remove_reader(self.fd)
-        except Exception:
-            pass
-        try:
-            os.close(self.fd)
-        except OSError:
-            pass
-        self.fd = None
-        self.up = False
+        self._release_fd()
         if self.on_state is not None:
             self.on_state(False)
         self._schedule_retry()
@@ -166,13 +157,18 @@ class SerialTransport:
             self._retry.cancel()
             self._retry = None
         if self.fd is not None:
-            try:
-                self._loop.remove_reader(self.fd)
-            except Exception:
-                pass
-            try:
-                os.close(self.fd)
-            except OSError:
-                pass
-            self.fd = None
+            self._release_fd()
+        self.up = False
+
+    def _release_fd(self) -> None:
+        """Stop reading and close the device (never raises)."""
+        try:
+            self._loop.remove_reader(self.fd)
+        except Exception:
+            pass
+        try:
+            os.close(self.fd)
+        except OSError:
+            pass
+        self.fd = None
         self.up = False
