@@ -247,10 +247,7 @@ class DNAC(ControllerBase):
     def _slow_timescale(self, x, x_dot, u_total) -> None:
         t_us = self._last_t_us
         tr = self.training
-        if tr.pending:
-            weights = tr.due(t_us)
-            if weights is not None:
-                self.net.set_weights(weights)
+        if tr.in_flight(t_us, self.net):
             return  # one buffer in flight; the next fills after it is applied
         g = self.p.g_hat
         buf = self._buf

@@ -234,10 +234,7 @@ class DMRAC(_RefModelMRAC):
     def _after_update(self, z, s, x) -> None:
         t_us = self._last_t_us
         tr = self.training
-        if tr.pending:
-            weights = tr.due(t_us)
-            if weights is not None:
-                self.net.set_weights(weights)
+        if tr.in_flight(t_us, self.net):
             return
         self._buf.append((*z, *self.nu))  # [z(4), y(2)]
         if len(self._buf) == self.p.memory:

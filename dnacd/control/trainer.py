@@ -468,6 +468,16 @@ class InnerLayerTraining:
         self.trainer.submit(job)
         self.rule.start(t_us)
 
+    def in_flight(self, t_us: int, net) -> bool:
+        """True while a cycle is in flight (the caller collects no sample then);
+        swaps the cycle's weights into ``net`` at the step they are due."""
+        if not self.pending:
+            return False
+        weights = self.due(t_us)
+        if weights is not None:
+            net.set_weights(weights)
+        return True
+
     def due(self, t_us: int) -> list | None:
         res = self.rule.check(t_us, self.trainer)
         if res is None or res.error or not res.weights:
