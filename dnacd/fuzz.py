@@ -46,18 +46,11 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mav
 
+from .launch import start_udpin_daemon
+from .link.codec import FrameSink
+
 PERIOD_MS = 4
 _FOREIGN_KEY = bytes(range(32))
-
-
-class _Sink:
-    __slots__ = ("buf",)
-
-    def __init__(self) -> None:
-        self.buf = b""
-
-    def write(self, data: bytes) -> None:
-        self.buf = bytes(data)
 
 
 class VehicleStream:
@@ -66,7 +59,7 @@ class VehicleStream:
     advancing PERIOD_MS per tick. ``key``: sign frames with this 32-byte key."""
 
     def __init__(self, seed: int = 0, key: bytes | None = None, system: int = 1, component: int = 1) -> None:
-        self._sink = _Sink()
+        self._sink = FrameSink()
         self.mav = mav.MAVLink(self._sink, srcSystem=system, srcComponent=component)
         if key is not None:
             self.mav.signing.secret_key = key
@@ -322,16 +315,11 @@ def main(args) -> int:
         f'[watchdog]\nhold_s = 0.05\nramp_s = 0.05\n[control]\nsocket_path = "{sock}"\n'
         '[log]\nlevel = "warning"\n')
     log_path = work / "daemon.log"
-    logf = open(log_path, "w")
-    proc = subprocess.Popen([sys.executable, "-m", "dnacd", "run", "--config", str(cfg)],
-                            stdout=subprocess.PIPE, stderr=logf, text=True)
-    line = proc.stdout.readline()
-    if not line.startswith("DNACD LINK udpin:"):
-        print(f"fuzz: daemon did not start: {log_path.read_text()[-2000:]}", file=sys.stderr)
-        proc.kill()
+    try:
+        proc, dest = start_udpin_daemon(cfg, log_path)
+    except RuntimeError as e:
+        print(f"fuzz: {e}", file=sys.stderr)
         return 1
-    host, port = line.split()[2].split(":")[1:3]
-    dest = (host, int(port))
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
@@ -426,7 +414,6 @@ def main(args) -> int:
             proc.wait(timeout=20)
         except subprocess.TimeoutExpired:
             proc.kill()
-    logf.close()
     log_text = log_path.read_text()
     escaped = log_text.count("Traceback") + (0 if alive else 1)
     link = st.get("link", {})

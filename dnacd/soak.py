@@ -60,6 +60,7 @@ def main(args) -> int:
     import psutil
 
     from .ctlsock import request
+    from .launch import start_udpin_daemon
 
     work = Path(tempfile.mkdtemp(prefix="dnacd-soak-"))
     sock = str(work / "dnacd.sock")
@@ -69,15 +70,11 @@ def main(args) -> int:
         f'[link]\nendpoint = "udpin:127.0.0.1:0"\n[controller]\nname = "{args.controller}"\n'
         f'[streams]\nattitude_hz = {hz}\nattitude_target_hz = {hz}\nactuator_control_target_hz = {hz}\n'
         f'[control]\nsocket_path = "{sock}"\n[log]\nlevel = "warning"\n')
-    dlog = open(work / "daemon.log", "w")
-    daemon = subprocess.Popen([sys.executable, "-m", "dnacd", "run", "--config", str(cfg)],
-                              stdout=subprocess.PIPE, stderr=dlog, text=True)
-    line = daemon.stdout.readline()
-    if not line.startswith("DNACD LINK udpin:"):
-        print(f"soak: daemon did not start ({work / 'daemon.log'})", file=sys.stderr)
-        daemon.kill()
+    try:
+        daemon, (_, port) = start_udpin_daemon(cfg, work / "daemon.log")
+    except RuntimeError as e:
+        print(f"soak: {e}", file=sys.stderr)
         return 1
-    port = line.split()[2].rsplit(":", 1)[1]
     # The scenario's control rate comes from its vehicle; --rate sets the stream
     # rates the daemon requests (capped at one per tick by sim_link).
     sim = subprocess.Popen([sys.executable, "-m", "sim_link", "--scenario", args.scenario,

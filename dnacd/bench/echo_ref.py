@@ -20,24 +20,15 @@ import sys
 
 from pymavlink.dialects.v20 import common as mav
 
+from ..link.codec import FrameSink
 from ..link.endpoint import parse_endpoint
 
 OFFSET = (0.01, -0.01)  # [normalized torque]
 
 
-class _Sink:
-    __slots__ = ("buf",)
-
-    def __init__(self) -> None:
-        self.buf = b""
-
-    def write(self, data: bytes) -> None:
-        self.buf = data
-
-
 class Echo(asyncio.DatagramProtocol):
     def __init__(self) -> None:
-        self.sink = _Sink()
+        self.sink = FrameSink()
         self.mav = mav.MAVLink(self.sink, srcSystem=1, srcComponent=191)
         self.mav.robust_parsing = True
         self.tr = None

@@ -45,17 +45,9 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
+from ..link.codec import FrameSink
+
 _MAX_WARMUP_S = 120.0  # ticks stored before a window is asked for
-
-
-class _Sink:
-    __slots__ = ("buf",)
-
-    def __init__(self) -> None:
-        self.buf = b""
-
-    def write(self, data: bytes) -> None:
-        self.buf = data
 
 
 def default_fcu_step_ms(rate_hz: float) -> int:
@@ -84,7 +76,7 @@ class Vehicle:
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
         self.peer = None
-        self._sink = _Sink()
+        self._sink = FrameSink()
         self.mav = mav.MAVLink(self._sink, srcSystem=1, srcComponent=1)
         self.parser = mav.MAVLink(None)
         self.parser.robust_parsing = True

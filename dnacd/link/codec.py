@@ -20,8 +20,9 @@ log = logging.getLogger("dnacd.link")
 BAD_DATA = "BAD_DATA"
 
 
-class _Sink:
-    """The encoder's 'file': collects the bytes of the last packed message."""
+class FrameSink:
+    """A pymavlink encoder's 'file': keeps the bytes of the last packed message
+    (``buf``), so a MAVLink object encodes without doing any I/O."""
 
     __slots__ = ("buf",)
 
@@ -29,7 +30,7 @@ class _Sink:
         self.buf = b""
 
     def write(self, data: bytes) -> None:
-        self.buf = data
+        self.buf = bytes(data)  # no copy when pymavlink already hands over bytes
 
 
 class Codec:
@@ -49,7 +50,7 @@ class Codec:
                  signing_key: bytes | None = None, signing_link_id: int = 0,
                  signing_required: bool = False, datagram: bool = False) -> None:
         self.datagram = datagram
-        self._sink = _Sink()
+        self._sink = FrameSink()
         self.mav = mavlink2.MAVLink(self._sink, srcSystem=source_system, srcComponent=source_component)
         self.mav.robust_parsing = True  # bad bytes become BAD_DATA messages, never exceptions
         self.target_system = target_system
