@@ -339,6 +339,12 @@ class Telemetry:
         sink = self._description
         if self._worker_dead is not None:
             sink = f"{sink}; worker failed: {self._worker_dead}"
+        rc = self._proc.poll()
+        last_error = self._last_error or w.get("last_error")
+        if rc is not None and self._worker_dead is None and not self._closed and last_error is None:
+            # The worker exited between two sender polls: say so now rather than
+            # report "not alive" with no reason; the sender's verdict follows.
+            last_error = f"telemetry worker pid {self._proc.pid} exited (exit code {rc}); not yet handled"
         return {
             "mode": self.mode,
             "sink": sink,
@@ -348,14 +354,14 @@ class Telemetry:
             "dropped_batches": self._dropped_batches,
             "flushes": self._flushes,
             "errors": self._errors + w.get("errors", 0),
-            "last_error": self._last_error or w.get("last_error"),
+            "last_error": last_error,
             "pending_rows": sum(r.pending() for r in self._rings) + self._in_flight(),
             "bad_rows": self._bad_rows + self._bad_inputs,
             "max_flush_ms": round(self._max_flush_s * 1e3, 3),
             "worker_max_batch_ms": w.get("max_batch_ms", 0.0),
             "sender_alive": self._thread.is_alive(),
             "worker_pid": self._proc.pid,
-            "worker_alive": self._proc.poll() is None and self._worker_dead is None,
+            "worker_alive": rc is None and self._worker_dead is None,
             "rerun_in_process": "rerun_bindings" in sys.modules,
         }
 

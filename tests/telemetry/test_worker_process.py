@@ -137,8 +137,14 @@ def test_terminated_worker_finalizes_its_file_and_is_reported(tmp_path):
         time.sleep(0.3)
         os.kill(tel.stats()["worker_pid"], signal.SIGTERM)
         deadline = time.monotonic() + 10
-        while tel.stats()["worker_alive"] and time.monotonic() < deadline:
-            time.sleep(0.05)
+        # The sender notices the death at its next poll (one 20 ms period here).
+        while time.monotonic() < deadline:
+            st = tel.stats()
+            # Never "not alive" without a reason, even before the sender has noticed.
+            assert st["worker_alive"] or st["last_error"], st
+            if "stopped before close()" in (st["last_error"] or ""):
+                break
+            time.sleep(0.01)
         st = tel.stats()
         assert not st["worker_alive"] and "stopped before close()" in st["last_error"], st
     finally:
