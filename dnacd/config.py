@@ -162,7 +162,6 @@ SCHEMA: tuple[Key, ...] = (
     K("watchdog", "hold_s", float, 1.0, "s", "A cut cause must have cleared for this long (FCU clock) before re-engaging.", 0.0, 600.0),
     K("watchdog", "ramp_s", float, 2.0, "s", "Authority ramps 0 -> 1 over this long after re-engaging (FCU clock).", 0.0, 600.0),
     K("watchdog", "zero_offsets", int, 3, "frames", "Zero offsets sent after a cut, then nothing until re-engaged.", 1, 100),
-    K("watchdog", "check_hz", float, 500.0, "Hz", "Rate of the staleness check (must exceed the ATTITUDE rate so a cut goes out within one control period).", 10.0, 5000.0),
     # -- telemetry (read by dnacd.telemetry) ---------------------------------
     K("telemetry", "mode", str, "off", "", "Live logging to rerun.", choices=("off", "spawn", "connect", "serve", "save")),
     K("telemetry", "url", str, "rerun+http://127.0.0.1:9876/proxy", "", "mode=connect: the rerun viewer's gRPC URL."),

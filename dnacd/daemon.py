@@ -4,11 +4,12 @@ One asyncio event loop, no threads on the hot path. Every ATTITUDE from the
 autopilot is answered inside the transport's receive callback (no queue
 hop): state update, watchdog decision, controller step, one
 SET_ACTUATOR_CONTROL_TARGET per the offset contract (DESIGN.md). The control
-task (``_control_task``, at ``[watchdog] check_hz``) runs the watchdog's
-staleness check, so a zero offset goes out within one control period even
-when no data arrives, and sends the HEARTBEAT (1 Hz), the stream-rate
-requests, the systemd watchdog ping and the housekeeping; when the loop
-stops, heartbeats stop.
+task (``_control_task``) wakes exactly when something is due, not at a fixed
+rate: at the watchdog's next staleness deadline (so a zero offset goes out at
+the moment ATTITUDE or HEARTBEAT is overdue, even when no data arrives), for
+the repeated zeros after a cut, the HEARTBEAT (1 Hz), the stream-rate
+requests, the systemd watchdog ping and the housekeeping, and at least every
+``_IDLE_WAKE_S``; when the loop stops, heartbeats stop.
 
 Public API (team interface): :class:`Daemon` with run(), status(),
 operator_cut(), operator_resume(), request_stop().
@@ -42,6 +43,18 @@ MSG_LOCAL_POSITION_NED = mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 _LAT_RING = 4096  # steps kept for the latency percentiles (power of two)
 _ZEROS8 = [0.0] * 8
 _TRAIN_WINDOWS = 64  # training-cycle windows kept for status
+# The control task's longest sleep [s]: bounds how late a stream request, a
+# health poll or a stop is seen. Polling at a fixed rate instead cost ~4 % of a
+# core idle at 500 Hz (docs/bench.md).
+_IDLE_WAKE_S = 0.05
+# Wake this long [s] after a staleness deadline, so the strict "older than the
+# timeout" test is already true when the timer fires.
+_DEADLINE_SLACK_S = 0.0002
+
+
+def _wake_up(fut: asyncio.Future) -> None:
+    if not fut.done():
+        fut.set_result(None)
 
 
 class _StreamRequests:
@@ -150,6 +163,7 @@ class Daemon:
         self._started_mono = time.monotonic()
         self._stop = False
         self._wake: asyncio.Event | None = None
+        self._sleeper: asyncio.Future | None = None  # the control task's pending sleep
         self._hb_mono: float | None = None
         self._ap_armed = False
         self._tel_on = False
@@ -280,6 +294,13 @@ class Daemon:
         self._stop = True
         if self._wake is not None:
             self._wake.set()
+        self._kick()
+
+    def _kick(self) -> None:
+        """Wake the control task now (something it schedules changed)."""
+        f = self._sleeper
+        if f is not None and not f.done():
+            f.set_result(None)
 
     def prepare(self) -> None:
         """Build the controller now (blocking: a trainer worker may take seconds
@@ -381,15 +402,11 @@ class Daemon:
 
     # -- the control task --------------------------------------------------------------
     async def _control_task(self) -> None:
-        period = 1.0 / self.cfg.watchdog.check_hz
+        loop = asyncio.get_running_loop()
         next_hb = 0.0
         next_slow = 0.0
         next_health = 0.0
         while not self._stop:
-            # A plain sleep (no task per iteration); request_stop is seen within a period.
-            await asyncio.sleep(period)
-            if self._stop:
-                break
             now = time.monotonic()
             self._decide(now)
             if self._zero_left > 0 and now - self._zero_last_s >= self._control_period_s:
@@ -415,6 +432,30 @@ class Daemon:
                         pass
             if self.notifier is not None:
                 self.notifier.watchdog()
+            if self._stop:
+                break
+            await self._sleep_until(loop, self._next_wake(now, min(next_hb, next_health, next_slow)))
+
+    def _next_wake(self, now: float, housekeeping: float) -> float:
+        """The monotonic time [s] the control task must next run at."""
+        wake = min(now + _IDLE_WAKE_S, housekeeping)
+        d = self.wd.next_deadline_s()
+        if d is not None and d + _DEADLINE_SLACK_S < wake:
+            wake = d + _DEADLINE_SLACK_S
+        if self._zero_left > 0:
+            wake = min(wake, self._zero_last_s + self._control_period_s)
+        return wake
+
+    async def _sleep_until(self, loop, when: float) -> None:
+        """Sleep until ``when`` [monotonic s, the loop's clock] or a _kick()."""
+        fut = loop.create_future()
+        self._sleeper = fut
+        h = loop.call_at(when, _wake_up, fut)
+        try:
+            await fut
+        finally:
+            h.cancel()
+            self._sleeper = None
 
     def _poll_health(self) -> None:
         try:
@@ -455,6 +496,7 @@ class Daemon:
             log.warning("augmentation CUT: %s at FCU %s us (active: %s)", reason, t,
                         ", ".join(sorted(wd.active)))
             self._statustext(f"dnacd cut: {reason}")
+            self._kick()  # the repeated zeros are due one control period from now
             self.cut_log.append({"reason": reason, "t_fcu_us": t, "detected_unix_s": detected,
                                  "zero_sent_unix_s": sent})
             del self.cut_log[:-32]
@@ -520,6 +562,8 @@ class Daemon:
                             log.debug("SET_MESSAGE_INTERVAL refused (result %d)", m.result)
                         elif self.requests.done():
                             log.info("all stream rates accepted by the autopilot")
+                        else:
+                            self._kick()  # the next stream request can go now
                 elif mid == MSG_LOCAL_POSITION_NED:
                     self._count(m)
                     if self._tel_on:

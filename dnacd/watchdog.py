@@ -204,6 +204,20 @@ class Watchdog:
     def operator_resume(self) -> None:
         self._flag["operator"] = False
 
+    def next_deadline_s(self) -> float | None:
+        """When [monotonic s] a rule on the monotonic clock (ATTITUDE stale,
+        heartbeat lost) becomes true if nothing arrives before; None if both
+        already are. Every other rule changes only with an observation, so a
+        caller that evaluates at each observation and at this time misses
+        nothing, and need not poll."""
+        d = None
+        if self._att_mono is not None and "attitude_stale" not in self.active:
+            d = self._att_mono + self._att_timeout_s
+        if self._hb_mono is not None and "heartbeat_lost" not in self.active:
+            h = self._hb_mono + self.p.heartbeat_timeout_s
+            d = h if d is None or h < d else d
+        return d
+
     # -- decision --------------------------------------------------------------
     def evaluate(self, now_s: float) -> list[str] | None:
         """Update the active causes, state and authority.

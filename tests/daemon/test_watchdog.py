@@ -259,3 +259,27 @@ def test_every_reason_has_a_unit_test():
     src = inspect.getsource(sys.modules[__name__])
     for r in REASONS:
         assert f'"{r}"' in src, r
+
+
+def test_next_deadline_is_when_a_monotonic_rule_fires_and_nothing_changes_before_it():
+    """The daemon sleeps until next_deadline_s() instead of polling: evaluating
+    just before it must change nothing, just after it must cut."""
+    f = Feed()
+    f.step(int(0.4e6 / DT_US))  # hold 0.1 s + ramp 0.2 s: engaged
+    assert f.wd.state == ENGAGED
+    last_att = f.now
+    d = f.wd.next_deadline_s()
+    assert d == pytest.approx(last_att + P.attitude_timeout_ms * 1e-3)
+    assert f.wd.evaluate(d - 1e-4) is None and f.wd.state == ENGAGED
+    assert f.wd.evaluate(d + 1e-4) == ["attitude_stale"] and f.wd.state == CUT
+    # ATTITUDE stale already: the next deadline is the heartbeat's.
+    assert f.wd.next_deadline_s() == pytest.approx(last_att + P.heartbeat_timeout_s)
+    assert f.wd.evaluate(last_att + P.heartbeat_timeout_s + 1e-4) == ["heartbeat_lost"]
+    assert f.wd.next_deadline_s() is None
+
+
+def test_no_deadline_before_any_data():
+    wd = Watchdog(P)
+    assert wd.next_deadline_s() is None
+    wd.heartbeat(10.0, True)
+    assert wd.next_deadline_s() == pytest.approx(10.0 + P.heartbeat_timeout_s)
