@@ -3,8 +3,8 @@
 Run: python bench/controller_step.py [--steps N]
 Prints, per controller, the p50 and p99 of update() in microseconds on the
 steps that do not hand a full buffer to the trainer (trainer="process", so the
-training runs in its worker, as deployed), the mean of the steps that do, then the wall time of one DNAC and
-one DMRAC training cycle run inline. Figures drift on a shared machine; compare
+training runs in its worker, as deployed), the mean of the steps that do, then the CPU time of one DNAC and
+one DMRAC training cycle run inline, numpy and torch backends side by side. Figures drift on a shared machine; compare
 them side by side within one run.
 """
 
@@ -49,12 +49,13 @@ def bench_controller(name: str, steps: int) -> tuple[float, float, float]:
     return float(np.median(rest)), float(np.percentile(rest, 99)), ho
 
 
-def bench_training(kind: str, reps: int = 5) -> float:
+def bench_training(kind: str, backend: str, reps: int = 7) -> float:
+    """Median CPU time [ms] of one training cycle, inline, on this backend."""
     if kind == "dnac":
-        cfg = TrainConfig()
+        cfg = TrainConfig(backend=backend)
         n_in = 2
     else:
-        cfg = TrainConfig(sizes=(4, 8, 8, 8), activations=("tanh", "tanh", "tanh"))
+        cfg = TrainConfig(sizes=(4, 8, 8, 8), activations=("tanh", "tanh", "tanh"), backend=backend)
         n_in = 4
     net = FeatureNet(cfg.sizes, cfg.activations, seed=0)
     tr = InlineTrainer(cfg, net.get_weights())
@@ -64,11 +65,11 @@ def bench_training(kind: str, reps: int = 5) -> float:
         rows = rng.standard_normal((100, n_in + 4))
         job = TrainJob(k, rng.standard_normal((8, 2)), rows, inp_cols=(0, n_in), offset_cols=(n_in, n_in + 2),
                        target_cols=(n_in + 2, n_in + 4))
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         tr.submit(job)
         tr.poll()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts)) * 1000.0
+        ts.append(time.process_time() - t0)
+    return float(np.median(ts[1:])) * 1000.0  # the first cycle warms up
 
 
 def main() -> None:
@@ -80,8 +81,11 @@ def main() -> None:
         p50, p99, ho = bench_controller(name, args.steps)
         print(f"{name:<14} {p50:8.1f} {p99:8.1f} {ho:11.1f}")
     print("p50/p99: steps that do not hand a buffer to the trainer; handoff_us: mean of the 1-in-M steps that do")
-    print(f"training cycle (25 Adam steps, inline): dnac {bench_training('dnac'):.1f} ms, "
-          f"dmrac {bench_training('dmrac'):.1f} ms")
+    # Side by side in one run: the ratio is the figure, absolute times drift.
+    for kind in ("dnac", "dmrac"):
+        t_np, t_torch = bench_training(kind, "numpy"), bench_training(kind, "torch")
+        print(f"training cycle {kind} (25 Adam steps, inline, CPU): numpy {t_np:.2f} ms, "
+              f"torch {t_torch:.2f} ms, torch/numpy x{t_torch / t_np:.1f}")
 
 
 if __name__ == "__main__":

@@ -56,7 +56,7 @@ import numpy as np
 
 from .base import CommonParams, ControllerBase
 from .features import FeatureNet
-from .trainer import InnerLayerTraining, TrainJob
+from .trainer import TRAIN_BACKENDS, InnerLayerTraining, TrainJob
 
 
 @dataclass(frozen=True)
@@ -72,7 +72,8 @@ class DNACParams:
     W_hat at zero (f_hat = 0: "feedback only" ablation). train_inner: False
     keeps the random inner layers ("outer layer only" ablation).
     apply_delay_ms: FCU time from a full buffer to its weights taking effect.
-    trainer: "process" | "thread" | "inline". trainer_timeout_s: how long the
+    trainer: "process" | "thread" | "inline". train_backend: "numpy" (default)
+    | "torch" (the reference; same cycle to within rounding). trainer_timeout_s: how long the
     deadline step waits in lockstep before declaring the trainer hung.
     outer_sign: +1 (the Lyapunov-consistent law). -1 flips the update law's
     sign, i.e. the paper's printed e = x_d - x; it exists only so that a test
@@ -95,12 +96,15 @@ class DNACParams:
     train_inner: bool = True
     apply_delay_ms: float = 20.0
     trainer: str = "process"
+    train_backend: str = "numpy"
     trainer_timeout_s: float = 5.0
     outer_sign: float = 1.0
 
     def __post_init__(self) -> None:
         if self.outer_sign not in (1.0, -1.0):
             raise ValueError(f"dnac.outer_sign={self.outer_sign!r}: must be 1 or -1")
+        if self.train_backend not in TRAIN_BACKENDS:
+            raise ValueError(f"dnac.train_backend={self.train_backend!r}: must be one of {', '.join(TRAIN_BACKENDS)}")
         checks = {
             "K": self.K >= 0, "K_s": self.K_s >= 0, "g_hat": self.g_hat > 0,
             "gamma_w": self.gamma_w >= 0, "memory": self.memory >= 1,

@@ -40,7 +40,7 @@ import numpy as np
 
 from .base import CommonParams, ControllerBase
 from .features import FeatureNet
-from .trainer import InnerLayerTraining, TrainJob
+from .trainer import TRAIN_BACKENDS, InnerLayerTraining, TrainJob
 
 
 def lyapunov_p(omega: float, zeta: float) -> np.ndarray:
@@ -86,7 +86,7 @@ class MRACParams:
 class DMRACParams(MRACParams):
     """MRAC's keys plus the DNN: sizes (input 4 = [roll, pitch, rates]),
     activations, memory/batch_size/epochs/lr/beta (as DNAC), apply_delay_ms,
-    trainer, trainer_timeout_s."""
+    trainer, train_backend, trainer_timeout_s."""
 
     sizes: tuple = (4, 8, 8, 8)
     activations: tuple = ("tanh", "tanh", "tanh")
@@ -97,10 +97,13 @@ class DMRACParams(MRACParams):
     beta: float = 1.0
     apply_delay_ms: float = 20.0
     trainer: str = "process"
+    train_backend: str = "numpy"
     trainer_timeout_s: float = 5.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.train_backend not in TRAIN_BACKENDS:
+            raise ValueError(f"dmrac.train_backend={self.train_backend!r}: must be one of {', '.join(TRAIN_BACKENDS)}")
         if tuple(self.sizes)[0] != 4:
             raise ValueError(f"dmrac.sizes={self.sizes!r}: input is [roll, pitch, roll_rate, pitch_rate], sizes[0] must be 4")
         if self.memory % self.batch_size or self.batch_size < 1:

@@ -1,6 +1,8 @@
-"""Inner-layer batch training (slow timescale), in torch, off the fast path.
+"""Inner-layer batch training (slow timescale), off the fast path.
 
-Contract of one training cycle (:meth:`TorchTrainerCore.train`): given the
+Contract of one training cycle (:meth:`TorchTrainerCore.train`, and the same
+in numpy: :class:`~.train_numpy.NumpyTrainerCore`; :func:`make_core` picks
+the backend): given the
 fixed outer weights ``W`` (n_features x 2) and a replay buffer of M samples
 ``(inp_k, offset_k, target_k)``, minimise the smooth-L1 loss between
 ``pred_k = W^T Phi(inp_k) + offset_k`` and ``target_k`` over the inner layers
@@ -13,6 +15,9 @@ batches of S_b samples, and for N_e epochs every batch gets one Adam step,
 The core holds the canonical inner weights and the Adam state across cycles,
 so the same sequence of jobs gives bit-identical weights whether the core runs
 inline, in a thread or in a worker process (float64, one torch thread).
+The numpy backend is the default: ~6x less CPU per cycle, and a worker that
+never imports torch (~300 MB less memory); torch is the reference it is tested
+against.
 
 Runners (all share ``submit``/``poll``/``wait``/``health``/``close``):
 
@@ -39,7 +44,9 @@ import numpy as np
 @dataclass(frozen=True)
 class TrainConfig:
     """sizes/activations: the feature net; lr: Adam learning rate; beta:
-    smooth-L1 beta; batch_size: S_b; epochs: N_e; seed: shuffle seed."""
+    smooth-L1 beta; batch_size: S_b; epochs: N_e; seed: shuffle seed;
+    backend: "numpy" (:mod:`.train_numpy`) or "torch" (:class:`TorchTrainerCore`,
+    the reference), the same cycle to within rounding."""
 
     sizes: tuple = (2, 3, 4, 8)
     activations: tuple = ("tanh", "logsigmoid", "tanh")
@@ -48,6 +55,7 @@ class TrainConfig:
     batch_size: int = 20
     epochs: int = 5
     seed: int = 0
+    backend: str = "numpy"
 
 
 @dataclass
@@ -98,6 +106,19 @@ def smooth_l1(pred: np.ndarray, target: np.ndarray, beta: float) -> float:
     """The paper's loss (eqs. totalLoss, lossFunc), mean over all elements."""
     d = np.abs(pred - target)
     return float(np.mean(np.where(d < beta, 0.5 * d * d / beta, d - 0.5 * beta)))
+
+
+TRAIN_BACKENDS = ("numpy", "torch")
+
+
+def make_core(cfg: TrainConfig, init_weights: list):
+    """The training core for cfg.backend (raises ValueError naming a bad one)."""
+    if cfg.backend == "numpy":
+        from .train_numpy import NumpyTrainerCore
+        return NumpyTrainerCore(cfg, init_weights)
+    if cfg.backend == "torch":
+        return TorchTrainerCore(cfg, init_weights)
+    raise ValueError(f"train_backend={cfg.backend!r}: must be one of {', '.join(TRAIN_BACKENDS)}")
 
 
 class TorchTrainerCore:
@@ -181,7 +202,7 @@ class InlineTrainer(_TrainerBase):
 
     def __init__(self, cfg: TrainConfig, init_weights: list):
         super().__init__()
-        self.core = TorchTrainerCore(cfg, init_weights)
+        self.core = make_core(cfg, init_weights)
         self._result: TrainResult | None = None
 
     def submit(self, job: TrainJob) -> None:
@@ -204,7 +225,7 @@ class ThreadTrainer(_TrainerBase):
 
     def __init__(self, cfg: TrainConfig, init_weights: list):
         super().__init__()
-        self.core = TorchTrainerCore(cfg, init_weights)
+        self.core = make_core(cfg, init_weights)
         self._jobs: queue.Queue = queue.Queue()
         self._results: queue.Queue = queue.Queue()
         self._thread = threading.Thread(target=self._run, name="dnacd-trainer", daemon=True)
@@ -254,7 +275,7 @@ def _worker_main(conn, cfg: TrainConfig, init_weights: list) -> None:
         os.nice(5)
     except OSError:
         pass
-    core = TorchTrainerCore(cfg, init_weights)
+    core = make_core(cfg, init_weights)
     conn.send("ready")
     while True:
         try:
@@ -443,9 +464,9 @@ class InnerLayerTraining:
     @classmethod
     def for_params(cls, p, net, seed: int, lockstep: bool) -> "InnerLayerTraining":
         """From a controller's params (sizes, activations, lr, beta, batch_size,
-        epochs, trainer, apply_delay_ms, trainer_timeout_s) and its FeatureNet."""
+        epochs, trainer, train_backend, apply_delay_ms, trainer_timeout_s) and its FeatureNet."""
         cfg = TrainConfig(sizes=tuple(p.sizes), activations=tuple(p.activations), lr=p.lr, beta=p.beta,
-                          batch_size=p.batch_size, epochs=p.epochs, seed=seed)
+                          batch_size=p.batch_size, epochs=p.epochs, seed=seed, backend=p.train_backend)
         return cls(p.trainer, cfg, net.get_weights, int(p.apply_delay_ms * 1000), wait=lockstep,
                    timeout_s=p.trainer_timeout_s)
 
