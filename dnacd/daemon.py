@@ -475,18 +475,19 @@ class Daemon:
                     log.debug("telemetry training failed: %s", e)
 
     # -- watchdog decisions -------------------------------------------------------------
-    def _decide(self, now: float) -> None:
-        """Evaluate the watchdog; on a new cut send the first zero offset at once."""
+    def _decide(self, now: float, t_us: int | None = None) -> None:
+        """Evaluate the watchdog; on a new cut send the first zero offset at once
+        (stamped t_us [us], default the newest valid ATTITUDE's FCU time)."""
         was = self.wd.state
         edges = self.wd.evaluate(now)
         if edges:
-            self._on_edges(edges, was)
+            self._on_edges(edges, was, t_us)
         elif was != self.wd.state and self.wd.state != CUT:
             self._on_engage(was)
 
-    def _on_edges(self, edges: list[str], was: str) -> None:
+    def _on_edges(self, edges: list[str], was: str, t_us: int | None = None) -> None:
         wd = self.wd
-        t = self.vstate.t_us
+        t = self.vstate.t_us if t_us is None else t_us
         if wd.state == CUT and was != CUT:
             reason = edges[0]
             detected = time.time()
@@ -594,7 +595,9 @@ class Daemon:
             return
         if r is INVALID:
             wd.bad_input()
-            self._decide(now)
+            # The zero that cuts answers this sample: stamped with its own time, as
+            # every reply is (a lockstep vehicle matches replies by time_usec).
+            self._decide(now, t_us=int(m.time_boot_ms) * 1000)
             self._step_end(t_ns, sent=False)
             return
         t_us = vs.t_us
