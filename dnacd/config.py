@@ -169,7 +169,7 @@ SCHEMA: tuple[Key, ...] = (
     K("telemetry", "grpc_port", int, 9876, "", "mode=serve: gRPC port (0: pick a free one).", 0, 65535),
     K("telemetry", "web_port", int, 9090, "", "mode=serve: web viewer port (0: pick a free one).", 0, 65535),
     K("telemetry", "path", str, "dnacd.rrd", "", "mode=save: recording file."),
-    K("telemetry", "rate_hz", float, 30.0, "Hz", "Rate the sender flushes buffered samples to rerun.", 0.1, 1000.0),
+    K("telemetry", "rate_hz", float, 10.0, "Hz", "Rate the sender flushes buffered samples to rerun (the viewer updates at this rate; each flush costs the telemetry worker a few ms of CPU, see docs/telemetry.md).", 0.1, 1000.0),
     K("telemetry", "buffer_steps", int, 20000, "samples", "Ring size per telemetry stream.", 10, 10_000_000),
     # -- control socket -------------------------------------------------------
     K("control", "socket_path", str, "", "",

@@ -292,8 +292,15 @@ def _print_runs(runs: list[dict]) -> None:
                 parts.append(f"training p99.9/outside p99.9 x{ratio(trn.get('p999_us'), out.get('p999_us'))} "
                              f"({trn.get('answered', 0)} steps in {d.get('training_windows', 0)} cycles)")
             if "cpu_main_percent" in d:
-                parts.append(f"cpu {d['cpu_percent']}% = daemon {d['cpu_main_percent']}% + trainer "
-                             f"{round(d['cpu_percent'] - d['cpu_main_percent'], 1)}%")
+                split = [f"daemon {d['cpu_main_percent']}%"]
+                rest = d["cpu_percent"] - d["cpu_main_percent"]
+                for role in ("trainer", "telemetry"):
+                    if f"cpu_{role}_percent" in d:
+                        split.append(f"{role} {d[f'cpu_{role}_percent']}%")
+                        rest -= d[f"cpu_{role}_percent"]
+                if len(split) == 1 or abs(rest) >= 0.1:
+                    split.append(f"other children {round(rest, 1)}%")
+                parts.append(f"cpu {d['cpu_percent']}% = " + " + ".join(split))
             dd = d.get("daemon")
             if dd:
                 parts.append(f"watchdog cuts {dd['watchdog_cuts'] or 0}, overruns {dd['overruns']}")

@@ -352,6 +352,12 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
                              "loop_latency_us": final["loop"]["latency_us"],
                              "trainer_cycles": final["trainer"]["cycles"],
                              "telemetry": final.get("telemetry")}
+            # The children's share split by role (the trainer and the telemetry worker).
+            span = w1 - w0
+            for role, pid in (("trainer", (final.get("trainer") or {}).get("pid")),
+                              ("telemetry", (final.get("telemetry") or {}).get("worker_pid"))):
+                if pid is not None and pid in c1:
+                    res[f"cpu_{role}_percent"] = round(100.0 * (c1[pid] - c0.get(pid, 0.0)) / span, 1)
     if log is not None:
         log(f"  {tag}: answered {res['answered']}/{res['sent']} p50 {res['p50_us']} p99 {res['p99_us']} us")
     return res

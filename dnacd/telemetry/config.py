@@ -50,7 +50,7 @@ class TelemetryConfig:
     grpc_port: int = 9876
     web_port: int = 9090
     path: str = "dnacd.rrd"
-    rate_hz: float = 30.0
+    rate_hz: float = 10.0
     buffer_steps: int = 20000
 
 

@@ -72,7 +72,7 @@ def test_ring_concurrent_producer_never_yields_torn_or_reordered_rows():
 def test_defaults_match_the_agreed_interface():
     c = parse_section({})
     assert (c.mode, c.url, c.bind, c.grpc_port, c.web_port, c.path, c.rate_hz, c.buffer_steps) == (
-        "off", "rerun+http://127.0.0.1:9876/proxy", "127.0.0.1", 9876, 9090, "dnacd.rrd", 30.0, 20000)
+        "off", "rerun+http://127.0.0.1:9876/proxy", "127.0.0.1", 9876, 9090, "dnacd.rrd", 10.0, 20000)
 
 
 @pytest.mark.parametrize("section, key", [
