@@ -38,7 +38,8 @@ _ACT_F = {"tanh": math.tanh, "logsigmoid": _logsigmoid_f, "sigmoid": _sigmoid_f,
           "relu": lambda z: z if z > 0.0 else 0.0, "linear": lambda z: z}
 
 
-def _act(name: str, z: np.ndarray) -> np.ndarray:
+def activate(name: str, z: np.ndarray) -> np.ndarray:
+    """The named activation applied elementwise to z (raises ValueError for an unknown name)."""
     if name == "tanh":
         return np.tanh(z)
     if name == "logsigmoid":
@@ -105,14 +106,14 @@ class FeatureNet:
         """Phi_hat(x) for one input vector x (n_in,) -> (n_out,)."""
         z = x
         for (w, b), a in zip(self.layers, self.activations):
-            z = _act(a, w @ z + b)
+            z = activate(a, w @ z + b)
         return z
 
     def forward_batch(self, xs: np.ndarray) -> np.ndarray:
         """Phi_hat for a batch (N, n_in) -> (N, n_out)."""
         z = xs
         for (w, b), a in zip(self.layers, self.activations):
-            z = _act(a, z @ w.T + b)
+            z = activate(a, z @ w.T + b)
         return z
 
     def get_weights(self) -> list[np.ndarray]:

@@ -23,23 +23,10 @@ import time
 
 import numpy as np
 
+from .features import activate as _forward
 from .trainer import TrainConfig, TrainJob, TrainResult, batch_plan
 
 _BETA1, _BETA2, _EPS = 0.9, 0.999, 1e-8  # torch.optim.Adam defaults
-
-
-def _forward(name: str, z: np.ndarray) -> np.ndarray:
-    if name == "tanh":
-        return np.tanh(z)
-    if name == "logsigmoid":
-        return -np.logaddexp(0.0, -z)
-    if name == "sigmoid":
-        return 0.5 * (1.0 + np.tanh(0.5 * z))
-    if name == "relu":
-        return np.maximum(z, 0.0)
-    if name == "linear":
-        return z
-    raise ValueError(f"activation {name!r} unknown")
 
 
 def _derivative(name: str, z: np.ndarray, y: np.ndarray) -> np.ndarray:
