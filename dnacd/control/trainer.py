@@ -34,6 +34,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import queue
+import signal
 import threading
 import time
 from dataclasses import dataclass, field
@@ -267,6 +268,9 @@ class ThreadTrainer(_TrainerBase):
 
 def _worker_main(conn, cfg: TrainConfig, init_weights: list) -> None:
     """Worker process: receive jobs, send results, until the pipe closes."""
+    # Ctrl-C in a terminal reaches the whole process group: the daemon shuts
+    # down and closes the pipe, which ends this worker; no traceback of its own.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         # A realtime daemon's children inherit SCHED_FIFO; training must never
         # compete with the control loop, so drop to normal scheduling, then nice.
