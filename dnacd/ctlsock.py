@@ -402,7 +402,13 @@ def request(path: str, payload: dict, *, timeout_s: float = 5.0) -> dict:
             sock.connect(path)
         except (FileNotFoundError, ConnectionRefusedError) as exc:
             raise NotRunning(f"no dnacd is running on {path} ({exc.strerror})") from None
-        sock.sendall(json.dumps(payload).encode("utf-8") + b"\n")
+        try:
+            sock.sendall(json.dumps(payload).encode("utf-8") + b"\n")
+        except (BrokenPipeError, ConnectionResetError):
+            # The daemon may have answered and closed before our request went
+            # out (it refuses a connection beyond max_clients at once): its
+            # reply is still in our receive buffer, so read it below.
+            pass
         data = bytearray()
         deadline = time.monotonic() + timeout_s
         while b"\n" not in data:
@@ -414,6 +420,8 @@ def request(path: str, payload: dict, *, timeout_s: float = 5.0) -> dict:
                 chunk = sock.recv(65536)
             except socket.timeout:
                 raise TimeoutError(f"dnacd on {path} did not answer within {timeout_s:g} s") from None
+            except ConnectionResetError:
+                chunk = b""
             if not chunk:
                 break
             data += chunk

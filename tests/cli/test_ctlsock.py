@@ -40,9 +40,12 @@ def raw_exchange(path: str, data: bytes, *, half_close: bool = True, timeout: fl
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     s.settimeout(timeout)
     s.connect(path)
-    s.sendall(data)
-    if half_close:
-        s.shutdown(socket.SHUT_WR)
+    try:
+        s.sendall(data)
+        if half_close:
+            s.shutdown(socket.SHUT_WR)
+    except BrokenPipeError:
+        pass  # the server answered and closed first (a refused connection): read its reply
     out = b""
     try:
         while True:
@@ -158,6 +161,31 @@ def test_idle_connection_times_out_and_connection_limit(tmp_path):
     assert timed_out[0]["ok"] is False and "no newline" in timed_out[0]["error"]
     assert waited < 3.0
     assert after["ok"] is True
+
+
+def test_a_refused_client_gets_the_reason_even_if_the_daemon_closed_before_it_sent(tmp_path, monkeypatch):
+    """Beyond max_clients the daemon answers and closes at once; a client whose
+    request goes out after that (EPIPE) must still report the daemon's reason."""
+    import dnacd.ctlsock as ctl
+
+    class SlowSocket(socket.socket):
+        def connect(self, address):
+            super().connect(address)
+            time.sleep(0.3)  # the daemon refuses and closes meanwhile
+
+    def body(path, daemon, server):
+        hog = socket.socket(socket.AF_UNIX)
+        hog.connect(path)
+        time.sleep(0.2)
+        monkeypatch.setattr(ctl.socket, "socket", SlowSocket)
+        try:
+            return request(path, {"cmd": "ping"})
+        finally:
+            monkeypatch.undo()
+            hog.close()
+
+    reply = run(tmp_path, body, max_clients=1)
+    assert reply["ok"] is False and "too many control connections" in reply["error"], reply
 
 
 def test_socket_mode_and_stale_and_live_sockets(tmp_path):
