@@ -18,6 +18,7 @@ turns its ValueError into a ConfigError at start).
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import sys
@@ -26,6 +27,8 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from .link.endpoint import EndpointError, parse_endpoint
+
+log = logging.getLogger(__name__)
 
 SERVICE_CONFIG_PATH = "/etc/dnacd/config.toml"
 
@@ -301,6 +304,12 @@ def read_signing_key(path: str) -> bytes:
                       "nor 64 hex characters; allowed: 32 raw bytes or 64 hex characters")
 
 
+# Keys that older releases accepted: ignored with a warning, never an error.
+RETIRED = {
+    "watchdog.check_hz": "the staleness check now runs at each watchdog deadline instead of at a fixed rate",
+}
+
+
 def _merge_table(raw: dict, values: dict[str, dict], ctrl: dict[str, dict], where: str) -> None:
     if not isinstance(raw, dict):
         raise ConfigError(f"{where}: the configuration must be a table of sections")
@@ -318,6 +327,11 @@ def _merge_table(raw: dict, values: dict[str, dict], ctrl: dict[str, dict], wher
                 ctrl.setdefault(name, {}).update(value)
                 continue
             key = _BY_DOTTED.get(f"{sec}.{name}")
+            if key is None and f"{sec}.{name}" in RETIRED:
+                # A config written for an older dnacd must still fly: say so, ignore it.
+                log.warning("%s: %s.%s is no longer used (%s); remove it", where, sec, name,
+                            RETIRED[f"{sec}.{name}"])
+                continue
             if key is None:
                 allowed = ", ".join(k.name for k in SCHEMA if k.section == sec)
                 raise ConfigError(f"{where}: unknown key {sec}.{name} = {value!r}; "
@@ -429,6 +443,8 @@ def render_markdown() -> str:
            "(a test fails when this file is out of date). The embedded default is `config.toml` at the",
            "repository root (`python -m dnacd.config --toml`); the systemd service reads `/etc/dnacd/config.toml`.",
            "A bad or unknown key stops dnacd at start with a message naming the key, the value and what is allowed.",
+           "Keys of older releases that are no longer used are ignored with a warning: "
+           + "; ".join(f"`{k}` ({why})" for k, why in RETIRED.items()) + ".",
            "",
            "Command-line overrides (`dnacd run`): " + ", ".join(f"`--{f.replace('_', '-')}` -> `{d}`"
                                                            for f, d in COMMON_OVERRIDES.items()) + ".",

@@ -115,3 +115,16 @@ def test_config_controller_choices_are_the_controllers_names():
     from dnacd.control import CONTROLLER_NAMES
 
     assert tuple(_CONTROLLER_CHOICES) == tuple(CONTROLLER_NAMES)
+
+
+def test_a_retired_key_is_ignored_with_a_warning_naming_it(tmp_path, caplog):
+    """watchdog.check_hz (the old polling rate) must not stop an upgraded vehicle's daemon."""
+    p = tmp_path / "old.toml"
+    p.write_text('[watchdog]\ncheck_hz = 500.0\nhold_s = 0.5\n')
+    with caplog.at_level("WARNING", logger="dnacd.config"):
+        cfg = load_config(p)
+    assert cfg.watchdog.hold_s == 0.5
+    assert "watchdog.check_hz is no longer used" in caplog.text
+    p.write_text('[watchdog]\ncheck_hzz = 500.0\n')
+    with pytest.raises(ConfigError, match="unknown key watchdog.check_hzz"):
+        load_config(p)
