@@ -32,7 +32,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dnacd.eval import metrics, runner  # noqa: E402
+from dnacd.eval import runner  # noqa: E402
 
 PID_SCALES = (1.0, 1.25, 1.5, 1.75, 2.0)
 GRIDS = {

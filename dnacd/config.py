@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from .link.endpoint import EndpointError, parse_endpoint
+from .tomlwrite import toml_value
 
 log = logging.getLogger(__name__)
 
@@ -407,16 +408,6 @@ def load_config(path: str | os.PathLike | None = None, overrides: dict | None = 
 
 # -- generated files ----------------------------------------------------------
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, float):
-        return repr(v)
-    return str(v)
-
-
 def render_toml() -> str:
     """config.toml: every key at its default, with its doc, unit and range as comments."""
     lines = ["# dnacd configuration: the embedded default (the vehicle is sim_link on UDP localhost).",
@@ -431,7 +422,7 @@ def render_toml() -> str:
                 continue
             unit = f" [{k.unit}]" if k.unit else ""
             lines.append(f"# {k.doc}{unit} Allowed: {k.allowed()}.")
-            lines.append(f"{k.name} = {_toml_value(k.default)}")
+            lines.append(f"{k.name} = {toml_value(k.default)}")
         lines.append("")
     return "\n".join(lines)
 
@@ -461,7 +452,7 @@ def render_markdown() -> str:
         for k in SCHEMA:
             if k.section == sec:
                 allowed = k.allowed().replace("|", "\\|")
-                out.append(f"| `{k.name}` | {k.type.__name__} | `{_toml_value(k.default)}` | {k.unit} "
+                out.append(f"| `{k.name}` | {k.type.__name__} | `{toml_value(k.default)}` | {k.unit} "
                            f"| {allowed} | {k.doc} |")
         out.append("")
     return "\n".join(out)

@@ -17,11 +17,12 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import time
+
+from .ports import free_port
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -53,12 +54,6 @@ def attitude_rms_deg(truth_csv: str) -> dict:
             "combined_deg": math.degrees(math.sqrt((sr + sp) / n))}
 
 
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def _start_sim(scenario: str, duration: float, truth: str, err_path: str, port: int) -> tuple[subprocess.Popen, str]:
@@ -81,7 +76,7 @@ def main(args: argparse.Namespace) -> int:
     setup_logging("warning")
     work = tempfile.mkdtemp(prefix="dnacd-demo-")
     truth = os.path.join(work, "truth.csv")
-    port = _free_udp_port()
+    port = free_port(udp=True)
     overrides = {"link.endpoint": f"udpout:127.0.0.1:{port}",
                  "control.socket_path": os.path.join(work, "dnacd.sock"),
                  "controller.name": args.controller, "telemetry.mode": args.telemetry}

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..tomlwrite import to_toml
 from .stats import latency_figures, merge_windows, split_training
 from .vehicle import default_fcu_step_ms
 
@@ -38,14 +39,6 @@ STARTUP_TIMEOUT_S = 120.0  # a loaded 2-core box takes seconds to import torch
 
 class BenchError(RuntimeError):
     """A run could not be measured (the message says which process and why)."""
-
-
-def toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    return repr(v)
 
 
 def daemon_config(endpoint: str, workdir: Path, *, controller: str, telemetry: str,
@@ -70,11 +63,7 @@ def daemon_config(endpoint: str, workdir: Path, *, controller: str, telemetry: s
 
 
 def write_toml(path: Path, sections: dict) -> Path:
-    lines = []
-    for sec, table in sections.items():
-        lines.append(f"[{sec}]")
-        lines += [f"{k} = {toml_value(v)}" for k, v in table.items()]
-    path.write_text("\n".join(lines) + "\n")
+    path.write_text(to_toml(sections))
     return path
 
 

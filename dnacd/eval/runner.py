@@ -34,6 +34,7 @@ import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from ..tomlwrite import to_toml as _to_toml
 from . import metrics
 
 # Daemon config keys the evaluation sets, and why (everything else stays at the
@@ -221,45 +222,12 @@ def make_variants(controllers: str | list[str], sets: list[str] = ()) -> list[Va
 
 # -- generated files -------------------------------------------------------------------------
 
-def _toml_scalar(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        if isinstance(v, float) and not math.isfinite(v):
-            return "inf" if v > 0 else ("-inf" if v < 0 else "nan")
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)  # a TOML basic string is JSON-compatible for our content
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_scalar(x) for x in v) + "]"
-    raise EvalError(f"cannot write {v!r} ({type(v).__name__}) to TOML")
-
-
 def to_toml(d: dict) -> str:
-    """Serialize a table of scalars, arrays, tables and arrays of tables."""
-    lines: list[str] = []
-
-    def table(t: dict, prefix: str) -> None:
-        subs = []
-        for k, v in t.items():
-            if isinstance(v, dict):
-                subs.append((k, v))
-            elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
-                subs.append((k, v))
-            else:
-                lines.append(f"{k} = {_toml_scalar(v)}")
-        for k, v in subs:
-            name = f"{prefix}{k}"
-            if isinstance(v, dict):
-                lines.append(f"\n[{name}]")
-                table(v, name + ".")
-            else:
-                for item in v:
-                    lines.append(f"\n[[{name}]]")
-                    table(item, name + ".")
-
-    table(d, "")
-    return "\n".join(lines).lstrip("\n") + "\n"
+    """Serialize a run's scenario or daemon table (dnacd.tomlwrite); EvalError if it cannot."""
+    try:
+        return _to_toml(d)
+    except ValueError as e:
+        raise EvalError(str(e)) from None
 
 
 def _merge(base, over, where: str):

@@ -33,6 +33,7 @@ from urllib.parse import quote
 
 import rerun as rr
 
+from ..ports import free_port
 from .config import TelemetryConfig, TelemetryError
 
 log = logging.getLogger("dnacd.telemetry")
@@ -80,12 +81,6 @@ def rerun_binary() -> str | None:
     return shutil.which("rerun")
 
 
-def free_port(host: str) -> int:
-    """A TCP port free on ``host`` right now (tiny race: the caller binds it next)."""
-    fam = socket.AF_INET6 if ":" in host else socket.AF_INET
-    with socket.socket(fam, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
 
 
 def _url_host(bind: str) -> str:

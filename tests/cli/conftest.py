@@ -7,7 +7,6 @@ tests/cli independent of its timing.)
 from __future__ import annotations
 
 import csv
-import os
 import select
 import signal
 import subprocess

@@ -1,6 +1,5 @@
 """Safety shell (NaN/Inf/dt, clamp, fault flag) and bit-identical determinism."""
 
-import math
 import os
 import signal
 import time

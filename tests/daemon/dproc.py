@@ -15,33 +15,14 @@ import time
 from pathlib import Path
 
 from dnacd.ctlsock import NotRunning, request
+from dnacd.tomlwrite import to_toml
 
 REPO = Path(__file__).resolve().parents[2]
 
 
-def toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    return repr(v)
-
-
 def write_config(path: Path, sections: dict) -> Path:
     """A TOML file from {section: {key: value}} (nested dicts = sub-tables)."""
-    lines = []
-    for sec, table in sections.items():
-        lines.append(f"[{sec}]")
-        subs = {}
-        for k, v in table.items():
-            if isinstance(v, dict):
-                subs[k] = v
-            else:
-                lines.append(f"{k} = {toml_value(v)}")
-        for k, sub in subs.items():
-            lines.append(f"[{sec}.{k}]")
-            lines += [f"{kk} = {toml_value(vv)}" for kk, vv in sub.items()]
-    path.write_text("\n".join(lines) + "\n")
+    path.write_text(to_toml(sections))
     return path
 
 

@@ -11,8 +11,8 @@ import time
 
 import pytest
 
+from dnacd.ports import free_port
 from tests.daemon.dproc import DaemonProc, base_config, write_config
-from tests.daemon.test_e2e_watchdog import free_port
 from tests.helpers.simproc import SimProc
 
 pytestmark = pytest.mark.e2e
@@ -30,7 +30,7 @@ def bridge(dev: str, port: int) -> subprocess.Popen:
 
 @pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed (.ci/setup installs it)")
 def test_serial_unplug_replug_survived(tmp_path):
-    port = free_port()
+    port = free_port(udp=True)
     dev = str(tmp_path / "ttyFCU")
     cfg = base_config(tmp_path, f"serial:{dev}:921600", "none",
                       link={"reconnect_min_s": 0.05, "reconnect_max_s": 0.2},

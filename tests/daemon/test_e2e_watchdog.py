@@ -8,12 +8,10 @@ code, the first zero offset sent within one control period of the detection
 authority ramping back from zero (|offset| <= authority x ramp fraction)."""
 
 import itertools
-import socket
-import time
-from pathlib import Path
 
 import pytest
 
+from dnacd.ports import free_port
 from tests.daemon.dproc import DaemonProc, base_config, read_rx, write_config
 from tests.helpers.simproc import SimProc
 
@@ -37,18 +35,12 @@ DURATION_S = 16.5
 REBOOT_AT_S = 11.0
 
 
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("wd")
-    port = free_port()
+    port = free_port(udp=True)
     cfg = base_config(tmp, f"udpout:127.0.0.1:{port}", "dnac", controller={"authority": AUTH},
                       watchdog={"hold_s": HOLD_S, "ramp_s": RAMP_S, "heartbeat_timeout_s": 1.5,
                                 # generous on a shared 2-core test box; the rules are what is tested

@@ -25,6 +25,7 @@ import time
 
 import pytest
 
+from dnacd.ports import free_port
 from tests.daemon.dproc import LinkedPtys
 
 from .rig import (HOLD_S, PERIOD_US, Row, check_cut_reached, check_limit, check_ramps, cuts_before,
@@ -209,16 +210,10 @@ VIEWER = ("import sys, time, rerun as rr; rr.init('viewer'); "
           "rr.serve_grpc(grpc_port=int(sys.argv[1])); print('UP', flush=True); time.sleep(600)")
 
 
-def _free_tcp_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
 
 
 def test_rerun_viewer_killed_mid_run(tmp_path):
-    port = _free_tcp_port()
+    port = free_port()
     viewer = subprocess.Popen([sys.executable, "-c", VIEWER, str(port)], stdout=subprocess.PIPE, text=True)
     try:
         assert viewer.stdout.readline().strip() == "UP"

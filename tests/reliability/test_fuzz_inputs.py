@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from dnacd.config import SCHEMA, ConfigError, load_config
 from dnacd.ctlsock import ControlServer, encode
-from tests.daemon.dproc import toml_value
+from dnacd.tomlwrite import toml_value
 
 SETTINGS = settings(max_examples=80, deadline=None, derandomize=True, database=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

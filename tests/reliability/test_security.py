@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import stat
 import time
 
@@ -24,6 +23,7 @@ import pytest
 
 from dnacd.config import ConfigError, load_config
 from dnacd.ctlsock import parse_mode
+from dnacd.ports import free_port
 from tests.daemon.dproc import DaemonProc, base_config, write_config
 
 
@@ -67,12 +67,6 @@ def test_world_writable_socket_mode_is_a_config_error_or_refused_at_start(tmp_pa
     assert not os.path.exists(tmp_path / "dnacd.sock")
 
 
-def _free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
 
 
 def _listeners(proc: psutil.Process) -> list:
@@ -90,7 +84,7 @@ def test_telemetry_serve_binds_loopback_only_by_default():
     from dnacd.telemetry import Telemetry
 
     sec = dict(load_config(None).telemetry)
-    sec.update(mode="serve", grpc_port=_free_port(), web_port=_free_port())
+    sec.update(mode="serve", grpc_port=free_port(), web_port=free_port())
     assert sec["bind"] == "127.0.0.1"  # the shipped default
     me = psutil.Process()
     before = {(c.laddr.ip, c.laddr.port) for c in _listeners(me)}

@@ -1,7 +1,6 @@
 """The sim_link process contract: READY line, SUMMARY line, clean SIGTERM,
 clear errors for bad arguments, udpout mode, progress on stderr."""
 
-import json
 import socket
 import subprocess
 import sys

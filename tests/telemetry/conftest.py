@@ -17,10 +17,6 @@ from tests.helpers.simproc import REPO, SimProc
 ARTIFACTS = REPO / "artifacts"
 
 
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Daemon:

@@ -23,7 +23,8 @@ from dnacd.telemetry import entities as E
 from dnacd.telemetry import read_rrd
 from dnacd.telemetry.telemetry import COLOR_ACTUAL, COLOR_ADDED, COLOR_TARGET
 from tests.telemetry.cdp import Browser, find_chromium
-from tests.telemetry.conftest import ARTIFACTS, free_tcp_port
+from dnacd.ports import free_port
+from tests.telemetry.conftest import ARTIFACTS
 
 pytestmark = pytest.mark.e2e
 DEG = 180.0 / math.pi
@@ -131,7 +132,7 @@ def _dashboard_ok(png: bytes) -> tuple[bool, dict]:
 
 @pytest.mark.skipif(find_chromium() is None, reason="needs Debian's chromium (apt-get install -y chromium)")
 def test_daemon_serves_the_dashboard_on_loopback_to_a_browser(run_pair, tmp_path):
-    grpc_port, web_port = free_tcp_port(), free_tcp_port()
+    grpc_port, web_port = free_port(), free_port()
     sim, d = run_pair("exp1_circle", 60.0, {"mode": "serve", "bind": "127.0.0.1", "grpc_port": grpc_port,
                                             "web_port": web_port, "rate_hz": 30})
     st = d.wait_status(lambda s: s.get("telemetry", {}).get("sent_rows", 0) > 500, timeout=90)
