@@ -162,7 +162,6 @@ class Daemon:
         self._lat_max_ns = 0
         self._started_mono = time.monotonic()
         self._stop = False
-        self._wake: asyncio.Event | None = None
         self._sleeper: asyncio.Future | None = None  # the control task's pending sleep
         self._hb_mono: float | None = None
         self._ap_armed = False
@@ -183,7 +182,6 @@ class Daemon:
     # -- public API ----------------------------------------------------------------
     async def run(self) -> int:
         """Run until request_stop(); returns the exit code (0 after a graceful stop)."""
-        self._wake = asyncio.Event()
         try:
             self.prepare()
         except ConfigError as e:
@@ -292,15 +290,12 @@ class Daemon:
         if not self._stop:
             log.info("stop requested")
         self._stop = True
-        if self._wake is not None:
-            self._wake.set()
         self._kick()
 
     def _kick(self) -> None:
         """Wake the control task now (something it schedules changed)."""
-        f = self._sleeper
-        if f is not None and not f.done():
-            f.set_result(None)
+        if self._sleeper is not None:
+            _wake_up(self._sleeper)
 
     def prepare(self) -> None:
         """Build the controller now (blocking: a trainer worker may take seconds
