@@ -1,8 +1,8 @@
-"""``python -m dnacd``: the dnacd command line (dnacd.cli.main)."""
+"""``python -m dnacd``: the dnacd command line (dnacd.service.cli.main)."""
 
 import sys
 
-from dnacd.cli import main
+from dnacd.service.cli import main
 
 if __name__ == "__main__":
     sys.exit(main())

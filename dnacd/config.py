@@ -26,8 +26,8 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from .link.endpoint import EndpointError, parse_endpoint
-from .tomlwrite import toml_value
+from dnacd.link.endpoint import EndpointError, parse_endpoint
+from dnacd.tomlwrite import toml_value
 
 log = logging.getLogger(__name__)
 
@@ -111,7 +111,7 @@ _CONTROLLER_CHOICES = ("none", "mrac", "dmrac", "dnac", "dnac_feedback", "dnac_o
 def controller_names() -> tuple:
     """The controller names dnacd.control knows now (the lead adds variants)."""
     try:
-        from .control import CONTROLLER_NAMES
+        from dnacd.control import CONTROLLER_NAMES
         return tuple(CONTROLLER_NAMES)
     except Exception:  # pragma: no cover - controllers package broken
         return _CONTROLLER_CHOICES
@@ -177,7 +177,7 @@ SCHEMA: tuple[Key, ...] = (
     K("telemetry", "buffer_steps", int, 20000, "samples", "Ring size per telemetry stream.", 10, 10_000_000),
     # -- control socket -------------------------------------------------------
     K("control", "socket_path", str, "", "",
-      "Control socket; empty = $RUNTIME_DIRECTORY, /run/dnacd, $XDG_RUNTIME_DIR or /tmp/dnacd-<uid> (see dnacd.paths)."),
+      "Control socket; empty = $RUNTIME_DIRECTORY, /run/dnacd, $XDG_RUNTIME_DIR or /tmp/dnacd-<uid> (see dnacd.service.paths)."),
     K("control", "socket_mode", str, "0660", "", "Permissions of the control socket.", check=_check_mode),
     K("control", "allow_debug", bool, False, "",
       "Accept the debug_stall command (blocks the event loop on purpose, to test the systemd watchdog); never in flight."),

@@ -4,7 +4,7 @@ Frames: world NED (north, east, down; gravity +down), body FRD (forward,
 right, down). Attitude is the unit quaternion (w, x, y, z) rotating body
 vectors into NED. Everything here is plain Python floats on purpose: the
 vectors are 3- and 4-long, and numpy's ~1 us per-call overhead would cost more
-than the arithmetic (see bench/sim_speed.py).
+than the arithmetic (see dnacd/tools/bench/sim_speed.py).
 
 State vector ``y`` (list of floats), in this order:
 

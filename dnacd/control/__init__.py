@@ -7,8 +7,8 @@ Use :func:`make_controller` to build one by name from a parameter table (the
 
 from __future__ import annotations
 
-from .base import CommonParams, ControllerBase
-from .none import NoneController
+from dnacd.control.base import CommonParams, ControllerBase
+from dnacd.control.none import NoneController
 
 __all__ = ["CommonParams", "ControllerBase", "make_controller", "CONTROLLER_NAMES"]
 
@@ -32,7 +32,7 @@ def make_controller(name: str, params: dict | None = None, *, authority: float =
             raise ValueError(f"controller.none: unknown key(s) {sorted(params)}; 'none' takes no parameters")
         return NoneController(common)
     if name in ("dnac", "dnac_feedback", "dnac_outer"):
-        from .dnac import DNAC, DNACParams, params_from_dict
+        from dnacd.control.dnac import DNAC, DNACParams, params_from_dict
 
         if name == "dnac_feedback":
             params = {**params, "adapt_outer": False, "train_inner": False}
@@ -42,13 +42,13 @@ def make_controller(name: str, params: dict | None = None, *, authority: float =
         c.name = name
         return c
     if name == "mrac":
-        from .dnac import params_from_dict
-        from .mrac import MRAC, MRACParams
+        from dnacd.control.dnac import params_from_dict
+        from dnacd.control.mrac import MRAC, MRACParams
 
         return MRAC(params_from_dict(MRACParams, params, "mrac"), common)
     if name == "dmrac":
-        from .dnac import params_from_dict
-        from .mrac import DMRAC, DMRACParams
+        from dnacd.control.dnac import params_from_dict
+        from dnacd.control.mrac import DMRAC, DMRACParams
 
         return DMRAC(params_from_dict(DMRACParams, params, "dmrac"), common, seed=seed, lockstep=lockstep)
     raise ValueError(f"controller name {name!r}: must be one of {', '.join(CONTROLLER_NAMES)}")

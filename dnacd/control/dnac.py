@@ -42,7 +42,7 @@ B_k = [x_dot_k, x_k, g_hat u_k] with u_k the TOTAL torque the autopilot
 applied. When full, it is handed to the trainer (M/S_b shuffled batches, N_e
 epochs, one Adam step per batch on the smooth-L1 loss between
 W_hat^T Phi(x_k) + g_hat u_k and x_dot_k, W_hat held fixed). The new inner
-weights take effect per :class:`~dnacd.control.trainer.ApplyRule`; then the
+weights take effect per :class:`~dnacd.training.trainer.ApplyRule`; then the
 next buffer starts filling (the paper's t_{j-1}: "the time the last update to
 the inner-layer features completed").
 """
@@ -54,9 +54,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .base import CommonParams, ControllerBase
-from .features import FeatureNet
-from .trainer import TRAIN_BACKENDS, InnerLayerTraining, TrainJob
+from dnacd.control.base import CommonParams, ControllerBase
+from dnacd.control.features import FeatureNet
+from dnacd.training.trainer import TRAIN_BACKENDS, InnerLayerTraining, TrainJob
 
 
 @dataclass(frozen=True)

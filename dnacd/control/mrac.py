@@ -38,9 +38,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import CommonParams, ControllerBase
-from .features import FeatureNet
-from .trainer import TRAIN_BACKENDS, InnerLayerTraining, TrainJob
+from dnacd.control.base import CommonParams, ControllerBase
+from dnacd.control.features import FeatureNet
+from dnacd.training.trainer import TRAIN_BACKENDS, InnerLayerTraining, TrainJob
 
 
 def lyapunov_p(omega: float, zeta: float) -> np.ndarray:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import ControllerBase
+from dnacd.control.base import ControllerBase
 
 
 class NoneController(ControllerBase):

@@ -12,8 +12,8 @@ import logging
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from .signing import badly_signed, setup_signing
-from .stats import LinkStats
+from dnacd.link.signing import badly_signed, setup_signing
+from dnacd.link.stats import LinkStats
 
 log = logging.getLogger("dnacd.link")
 

@@ -18,7 +18,7 @@ import time
 import tty
 from typing import Callable
 
-from .endpoint import Endpoint
+from dnacd.link.endpoint import Endpoint
 
 log = logging.getLogger("dnacd.link")
 

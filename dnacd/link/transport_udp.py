@@ -21,7 +21,7 @@ import socket
 import time
 from typing import Callable
 
-from .endpoint import Endpoint
+from dnacd.link.endpoint import Endpoint
 
 log = logging.getLogger("dnacd.link")
 

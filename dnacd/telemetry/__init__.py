@@ -9,8 +9,8 @@ Public API: :class:`Telemetry` (``Telemetry.from_config(section)``),
 :mod:`dnacd.telemetry.entities`.
 """
 
-from .config import MODES, TelemetryConfig, TelemetryConfigError, TelemetryError, parse_section
-from .telemetry import OffTelemetry, Telemetry
+from dnacd.telemetry.config import MODES, TelemetryConfig, TelemetryConfigError, TelemetryError, parse_section
+from dnacd.telemetry.telemetry import OffTelemetry, Telemetry
 
 # Nothing here imports rerun: the daemon process must not load it (the worker
 # process does); make_blueprint and read_rrd import it on first use.
@@ -18,14 +18,14 @@ from .telemetry import OffTelemetry, Telemetry
 
 def make_blueprint(window_s: float = 30.0):
     """The dnacd dashboard blueprint; see :mod:`dnacd.telemetry.blueprint` (imports rerun)."""
-    from .blueprint import make_blueprint as _make
+    from dnacd.telemetry.blueprint import make_blueprint as _make
 
     return _make(window_s)
 
 
 def read_rrd(path: str):
     """Read a dnacd .rrd back; see :mod:`dnacd.telemetry.readback` (imported lazily)."""
-    from .readback import read_rrd as _read
+    from dnacd.telemetry.readback import read_rrd as _read
 
     return _read(path)
 

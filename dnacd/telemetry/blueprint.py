@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import rerun.blueprint as rrb
 
-from . import entities as E
+from dnacd.telemetry import entities as E
 
 
 def make_blueprint(window_s: float = 30.0) -> rrb.Blueprint:

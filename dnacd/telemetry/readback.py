@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow as pa
 from rerun.chunk import RrdReader
 
-from .entities import TIMELINE_FCU, TIMELINE_WALL
+from dnacd.telemetry.entities import TIMELINE_FCU, TIMELINE_WALL
 
 
 @dataclass

@@ -33,8 +33,8 @@ from urllib.parse import quote
 
 import rerun as rr
 
-from ..ports import free_port
-from .config import TelemetryConfig, TelemetryError
+from dnacd.service.ports import free_port
+from dnacd.telemetry.config import TelemetryConfig, TelemetryError
 
 log = logging.getLogger("dnacd.telemetry")
 

@@ -38,9 +38,9 @@ import time
 
 import numpy as np
 
-from .config import TelemetryConfig, TelemetryError, parse_section
-from .ring import Ring
-from .wire import Reader, WireError, frame
+from dnacd.telemetry.config import TelemetryConfig, TelemetryError, parse_section
+from dnacd.telemetry.ring import Ring
+from dnacd.telemetry.wire import Reader, WireError, frame
 
 log = logging.getLogger("dnacd.telemetry")
 

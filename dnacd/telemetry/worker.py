@@ -34,13 +34,13 @@ from collections import deque
 import numpy as np
 import rerun as rr
 
-from . import entities as E
-from .blueprint import make_blueprint
-from .config import TelemetryConfig
-from .sink import TelemetryError, open_sink
-from .telemetry import (COLOR_ACTUAL, COLOR_ADDED, COLOR_ERROR, COLOR_TARGET, COLOR_TOTAL, PATH_MAX_POINTS,
+from dnacd.telemetry import entities as E
+from dnacd.telemetry.blueprint import make_blueprint
+from dnacd.telemetry.config import TelemetryConfig
+from dnacd.telemetry.sink import TelemetryError, open_sink
+from dnacd.telemetry.telemetry import (COLOR_ACTUAL, COLOR_ADDED, COLOR_ERROR, COLOR_TARGET, COLOR_TOTAL, PATH_MAX_POINTS,
                         PATH_MIN_DT_S, PATH_SEND_PERIOD_S)
-from .wire import Reader, frame
+from dnacd.telemetry.wire import Reader, frame
 
 log = logging.getLogger("dnacd.telemetry.worker")
 

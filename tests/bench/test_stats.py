@@ -1,8 +1,8 @@
-"""Pure figures of the latency bench (dnacd.bench.stats)."""
+"""Pure figures of the latency bench (dnacd.tools.bench.stats)."""
 
 import numpy as np
 
-from dnacd.bench.stats import in_windows, latency_figures, merge_windows, ratio, split_training
+from dnacd.tools.bench.stats import in_windows, latency_figures, merge_windows, ratio, split_training
 
 
 def test_latency_figures_ignore_unanswered_and_count_them():

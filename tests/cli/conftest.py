@@ -82,6 +82,6 @@ def sim(tmp_path):
 
 
 def dnacd(*args: str, timeout: float = 90.0, env: dict | None = None) -> subprocess.CompletedProcess:
-    """Run the CLI as a real process (python -m dnacd.cli, same as the console script)."""
-    return subprocess.run([sys.executable, "-m", "dnacd.cli", *args], capture_output=True,
+    """Run the CLI as a real process (python -m dnacd.service.cli, same as the console script)."""
+    return subprocess.run([sys.executable, "-m", "dnacd.service.cli", *args], capture_output=True,
                           text=True, timeout=timeout, cwd=ROOT, env=env)

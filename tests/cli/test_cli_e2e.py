@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from dnacd.ctlsock import request
+from dnacd.service.ctlsock import request
 
 from .conftest import dnacd
 

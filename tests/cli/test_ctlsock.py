@@ -12,7 +12,7 @@ import time
 import pytest
 
 from dnacd import ctlsock
-from dnacd.ctlsock import AlreadyRunning, ControlServer, ControlSocketError, NotRunning, parse_mode, request
+from dnacd.service.ctlsock import AlreadyRunning, ControlServer, ControlSocketError, NotRunning, parse_mode, request
 
 
 class FakeDaemon:
@@ -166,7 +166,7 @@ def test_idle_connection_times_out_and_connection_limit(tmp_path):
 def test_a_refused_client_gets_the_reason_even_if_the_daemon_closed_before_it_sent(tmp_path, monkeypatch):
     """Beyond max_clients the daemon answers and closes at once; a client whose
     request goes out after that (EPIPE) must still report the daemon's reason."""
-    import dnacd.ctlsock as ctl
+    import dnacd.service.ctlsock as ctl
 
     class SlowSocket(socket.socket):
         def connect(self, address):

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from dnacd.probe import to_mavsdk_url, verdict
+from dnacd.service.probe import to_mavsdk_url, verdict
 
 from .conftest import dnacd, start_sim, stop_proc
 

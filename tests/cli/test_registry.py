@@ -1,4 +1,4 @@
-"""The extra-subcommand table in dnacd.cli: listed only if the module exists,
+"""The extra-subcommand table in dnacd.service.cli: listed only if the module exists,
 imported only when invoked, broken modules reported, not crashed on."""
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ import stat
 import pytest
 
 from dnacd import logs, paths
-from dnacd.sdnotify import Notifier
+from dnacd.service.sdnotify import Notifier
 
 
 def _bound(tmp_path, abstract: bool = False):

@@ -28,7 +28,7 @@ def _testable_copy(tmp_path: Path, extra: str = "") -> Path:
     text = UNIT.read_text()
     assert "ExecStart=/usr/local/bin/dnacd run --config /etc/dnacd/config.toml" in text
     text = text.replace("ExecStart=/usr/local/bin/dnacd run",
-                        f"ExecStart={sys.executable} -m dnacd.cli run")
+                        f"ExecStart={sys.executable} -m dnacd.service.cli run")
     unit = tmp_path / "dnacd.service"
     unit.write_text(text + extra)
     return unit

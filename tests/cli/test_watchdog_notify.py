@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from dnacd.ctlsock import request
+from dnacd.service.ctlsock import request
 
 from .conftest import ROOT
 
@@ -30,7 +30,7 @@ def test_ready_watchdog_and_stall(sim, tmp_path):
     sock = str(tmp_path / "ctl.sock")
     env = dict(os.environ, NOTIFY_SOCKET=notify_path, WATCHDOG_USEC=str(WATCHDOG_USEC))
     env.pop("WATCHDOG_PID", None)
-    proc = subprocess.Popen([sys.executable, "-m", "dnacd.cli", "run", "--endpoint", sim.dnacd_endpoint,
+    proc = subprocess.Popen([sys.executable, "-m", "dnacd.service.cli", "run", "--endpoint", sim.dnacd_endpoint,
                              "--controller", "none", "--socket", sock, "--allow-debug"],
                             env=env, cwd=ROOT, stderr=subprocess.PIPE, text=True)
     got: list[tuple[float, bytes]] = []

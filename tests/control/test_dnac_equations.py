@@ -7,7 +7,7 @@ import torch
 from dnacd.control import make_controller
 from dnacd.control.dnac import DNAC, DNACParams
 from dnacd.control.features import FeatureNet
-from dnacd.control.trainer import (TorchTrainerCore, TrainConfig, TrainJob, batch_plan,
+from dnacd.training.trainer import (TorchTrainerCore, TrainConfig, TrainJob, batch_plan,
                                    smooth_l1)
 
 

@@ -1,4 +1,4 @@
-"""dnacd.control.train_numpy: the numpy training cycle equals torch's (the reference)."""
+"""dnacd.training.train_numpy: the numpy training cycle equals torch's (the reference)."""
 
 import subprocess
 import sys
@@ -8,8 +8,8 @@ import pytest
 
 from dnacd.control import make_controller
 from dnacd.control.features import FeatureNet
-from dnacd.control.train_numpy import NumpyTrainerCore
-from dnacd.control.trainer import TorchTrainerCore, TrainConfig, TrainJob, make_core
+from dnacd.training.train_numpy import NumpyTrainerCore
+from dnacd.training.trainer import TorchTrainerCore, TrainConfig, TrainJob, make_core
 
 ACT_SETS = [("tanh", "logsigmoid", "tanh"), ("sigmoid", "relu", "linear"), ("tanh", "tanh", "tanh")]
 
@@ -95,7 +95,7 @@ def test_dnac_closed_loop_is_the_same_with_either_backend():
 
 def test_the_numpy_backend_never_imports_torch():
     code = ("import sys, numpy as np\n"
-            "from dnacd.control.trainer import TrainConfig, TrainJob, make_core\n"
+            "from dnacd.training.trainer import TrainConfig, TrainJob, make_core\n"
             "from dnacd.control.features import FeatureNet\n"
             "core = make_core(TrainConfig(), FeatureNet().get_weights())\n"
             "rows = np.random.default_rng(0).normal(size=(100, 6))\n"

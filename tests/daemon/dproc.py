@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from dnacd.ctlsock import NotRunning, request
+from dnacd.service.ctlsock import NotRunning, request
 from dnacd.tomlwrite import to_toml
 
 REPO = Path(__file__).resolve().parents[2]

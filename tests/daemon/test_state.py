@@ -1,10 +1,10 @@
-"""dnacd.state: kinematic map, quaternion -> Euler, FCU clock, reboot, bad input."""
+"""dnacd.core.state: kinematic map, quaternion -> Euler, FCU clock, reboot, bad input."""
 
 import math
 
 import pytest
 
-from dnacd.state import INVALID, OK, OUT_OF_ORDER, REBOOT, VehicleState, euler_rates, quat_to_euler
+from dnacd.core.state import INVALID, OK, OUT_OF_ORDER, REBOOT, VehicleState, euler_rates, quat_to_euler
 
 
 def quat_from_euler(r, p, y):

@@ -1,8 +1,8 @@
-"""dnacd.watchdog: one test per rule on the pure state machine, plus hold and ramp."""
+"""dnacd.core.watchdog: one test per rule on the pure state machine, plus hold and ramp."""
 
 import pytest
 
-from dnacd.watchdog import CUT, ENGAGED, RAMPING, REASONS, Watchdog, WatchdogParams
+from dnacd.core.watchdog import CUT, ENGAGED, RAMPING, REASONS, Watchdog, WatchdogParams
 
 P = WatchdogParams(hold_s=0.1, ramp_s=0.2, heartbeat_timeout_s=1.5, saturation_s=0.5,
                    tracking_error_deg=10.0, tracking_error_s=0.3, overrun_window=10, overrun_limit=3,

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from dnacd.eval import runner
+from dnacd.tools.eval import runner
 
 REPO = Path(__file__).resolve().parents[2]
 FIELDS = ("scenario", "controller", "seed", "attitude_l2_deg", "position_l2_cm", "velocity_l2_cms",

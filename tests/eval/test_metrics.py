@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from dnacd.eval import metrics
+from dnacd.tools.eval import metrics
 
 DEG = 180.0 / math.pi
 

@@ -4,7 +4,7 @@ import tomllib
 
 import pytest
 
-from dnacd.eval import runner
+from dnacd.tools.eval import runner
 
 
 def test_variants_and_sets():

@@ -1,5 +1,5 @@
 """Property-based fuzzing of the daemon's real MAVLink receive path,
-in-process (dnacd.fuzz.ReceivePath = Daemon._on_data: codec -> state ->
+in-process (dnacd.tools.fuzz.ReceivePath = Daemon._on_data: codec -> state ->
 watchdog -> controller -> offset encoder, with a capturing transport).
 
 Properties for any input: no exception escapes (nor is swallowed and logged
@@ -15,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dnacd.fuzz import Mutator, ReceivePath, VehicleStream
+from dnacd.tools.fuzz import Mutator, ReceivePath, VehicleStream
 
 # Bounded and derandomized: a fixed, fast sample in CI (the long random run is
 # `dnacd fuzz --frames N`, see docs/reliability.md).

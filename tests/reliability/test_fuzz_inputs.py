@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dnacd.config import SCHEMA, ConfigError, load_config
-from dnacd.ctlsock import ControlServer, encode
+from dnacd.service.ctlsock import ControlServer, encode
 from dnacd.tomlwrite import toml_value
 
 SETTINGS = settings(max_examples=80, deadline=None, derandomize=True, database=None,

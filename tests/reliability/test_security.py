@@ -22,8 +22,8 @@ import psutil
 import pytest
 
 from dnacd.config import ConfigError, load_config
-from dnacd.ctlsock import parse_mode
-from dnacd.ports import free_port
+from dnacd.service.ctlsock import parse_mode
+from dnacd.service.ports import free_port
 from tests.daemon.dproc import DaemonProc, base_config, write_config
 
 

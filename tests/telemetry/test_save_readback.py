@@ -167,7 +167,7 @@ def test_unreachable_viewer_never_blocks_the_producer(kind):
             lst.close()
     st = tel.stats()
     # 30k appends take well under a second whatever the sink does (the timing
-    # figures themselves are in bench/telemetry_overhead.py, not asserted here).
+    # figures themselves are in dnacd/tools/bench/telemetry_overhead.py, not asserted here).
     assert elapsed < 5.0, elapsed
     assert close_s < 4.0, close_s
     assert st["sent_rows"] + st["dropped_rows"] + st["pending_rows"] >= n - 2000, st

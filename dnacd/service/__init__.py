@@ -1,0 +1,1 @@
+"""The daemon shell and its operations: asyncio, transports, CLI, control socket, systemd."""

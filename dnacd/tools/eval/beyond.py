@@ -1,0 +1,190 @@
+"""Beyond the paper: time to adapt, when-to-fail, delay margin.
+
+All three are campaigns of ordinary runs (:mod:`.runner`, real daemon,
+lockstep) whose variants differ by a scenario override or a link fault, and
+a verdict computed from the truth with :mod:`.metrics`:
+
+- adapt: every disturbance of the scenario (except sensor noise) switches on
+  at ``t_on_s``; time to adapt = seconds until the 1 s moving RMS attitude
+  error falls below ``threshold_deg`` for good (:func:`metrics.time_to_adapt`).
+- fail: the fan's outlet speed is stepped through ``levels`` (m/s); a level
+  is held when tracking is not lost (:func:`metrics.tracking_lost`: moving
+  RMS above ``limit_deg`` or a non-finite attitude) and the watchdog did not
+  cut; when-to-fail = the first level lost.
+- delay: a link latency fault (both directions, whole flight) of each of
+  ``levels`` (ms); the delay margin = the largest delay at which the
+  augmented loop still beats the autopilot alone (attitude L2 below none's
+  at zero delay) with tracking held.
+Each writes ``<experiment>.md`` and ``<experiment>.json`` in OUT.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from dnacd.tools.eval import metrics, runner
+
+ADAPT_T_ON_S = 15.0
+ADAPT_THRESHOLD_DEG = 2.0
+FAIL_LEVELS = (8.0, 12.0, 16.0, 20.0, 24.0, 28.0)
+FAIL_LIMIT_DEG = 10.0
+DELAY_LEVELS = (0.0, 10.0, 20.0, 40.0, 80.0, 160.0, 320.0)
+
+
+def _truth(out: Path, rec: dict) -> dict:
+    from sim_link.truth import read_truth
+
+    return read_truth(out / rec["run_dir"] / "truth.csv")
+
+
+def _disturbance_indices(scenario: str, skip=("sensor_noise",)) -> list[int]:
+    raw, _ = runner.scenario_table(scenario, {})
+    return [i for i, d in enumerate(raw.get("disturbance", [])) if d.get("type") not in skip]
+
+
+def _fan_index(scenario: str) -> int:
+    raw, _ = runner.scenario_table(scenario, {})
+    for i, d in enumerate(raw.get("disturbance", [])):
+        if d.get("type") == "fan":
+            return i
+    raise runner.EvalError(f"scenario {scenario!r} has no fan disturbance to ramp")
+
+
+def _campaign(specs, out, jobs):
+    recs, errors = runner.run_campaign(specs, out, jobs=jobs)
+    for s, e in errors:
+        print(f"dnacd eval: run {s.variant.label}/seed{s.seed} failed: {e}")
+    return recs, errors
+
+
+def adapt(scenario: str, variants: list, seeds: list[int], out: Path, *, duration_s: float | None,
+          jobs: int | None, warmup_s: float | None = None, t_on_s: float = ADAPT_T_ON_S, threshold_deg: float = ADAPT_THRESHOLD_DEG):
+    over = {"disturbance": {str(i): {"start_s": t_on_s} for i in _disturbance_indices(scenario)}}
+    vs = [runner.Variant(v.label, v.controller, dict(v.params), dict(v.daemon),
+                         runner._merge(v.scenario, over, "scenario"), v.pid_scale) for v in variants]
+    specs = runner.build_specs(scenario, vs, seeds, duration_s=duration_s or 45.0, warmup_s=t_on_s)
+    recs, errors = _campaign(specs, out, jobs)
+    rows = []
+    for v in vs:
+        rs = [r for r in recs if r["controller"] == v.label]
+        times = [metrics.time_to_adapt(_truth(out, r), t_on_s=t_on_s, threshold_deg=threshold_deg) for r in rs]
+        rows.append({"controller": v.label, "seeds": len(rs), "time_to_adapt_s": times,
+                     "attitude_l2_after_on_deg": [r["attitude_l2_deg"] for r in rs]})
+    lines = [f"# Time to adapt: {scenario}, disturbances on at t = {t_on_s:g} s", "",
+             f"Seconds after switch-on until the 1 s moving RMS attitude error stays below {threshold_deg:g} deg "
+             "(inf: never within the flight).", "",
+             "| controller | seeds | time to adapt (s), mean | per seed | attitude L2 after switch-on (deg) |",
+             "|---|---|---|---|---|"]
+    for r in rows:
+        t = np.array(r["time_to_adapt_s"], dtype=float)
+        mean = float(np.mean(t)) if t.size and np.all(np.isfinite(t)) else math.inf
+        lines.append(f"| {r['controller']} | {r['seeds']} | {mean:.2f} | "
+                     + ", ".join(f"{x:.2f}" for x in t) + f" | {np.mean(r['attitude_l2_after_on_deg']):.2f} |")
+    return _write(out, "adapt", rows, lines), errors
+
+
+def fail(scenario: str, variants: list, seeds: list[int], out: Path, *, duration_s: float | None,
+         jobs: int | None, warmup_s: float = runner.DEFAULT_WARMUP_S, levels=FAIL_LEVELS, limit_deg: float = FAIL_LIMIT_DEG):
+    fi = _fan_index(scenario)
+    vs, meta = [], []
+    for v in variants:
+        for lv in levels:
+            over = {"disturbance": {str(fi): {"outlet_speed_mps": float(lv)}}}
+            vs.append(runner.Variant(f"{v.label}@fan{lv:g}", v.controller, dict(v.params), dict(v.daemon),
+                                     runner._merge(v.scenario, over, "scenario"), v.pid_scale))
+            meta.append((v.label, lv))
+    specs = runner.build_specs(scenario, vs, seeds, duration_s=duration_s or 20.0, warmup_s=warmup_s)
+    recs, errors = _campaign(specs, out, jobs)
+    rows = []
+    for v in variants:
+        held = {}
+        for lab, (base, lv) in zip([x.label for x in vs], meta):
+            if base != v.label:
+                continue
+            rs = [r for r in recs if r["controller"] == lab]
+            ok = bool(rs) and all(not metrics.tracking_lost(_truth(out, r), warmup_s=r["warmup_s"], limit_deg=limit_deg)
+                                  and not r.get("cuts") for r in rs)
+            held[lv] = {"held": ok, "attitude_l2_deg": float(np.mean([r["attitude_l2_deg"] for r in rs])) if rs else None,
+                        "cuts": sum(sum(r.get("cuts", {}).values()) for r in rs)}
+        first_lost = next((lv for lv in levels if not held.get(lv, {}).get("held", False)), None)
+        rows.append({"controller": v.label, "levels": held, "fails_at_mps": first_lost})
+    lines = [f"# When to fail: {scenario}, fan outlet speed ramped", "",
+             f"Held: 1 s moving RMS attitude error never above {limit_deg:g} deg after the warm-up, attitude "
+             "finite, no watchdog cut; each cell: attitude L2 (deg), mean over seeds.", "",
+             "| controller | " + " | ".join(f"{lv:g} m/s" for lv in levels) + " | fails at |",
+             "|---|" + "---|" * len(levels) + "---|"]
+    for r in rows:
+        cells = []
+        for lv in levels:
+            h = r["levels"].get(lv)
+            cells.append("-" if h is None else f"{h['attitude_l2_deg']:.2f}{'' if h['held'] else ' LOST'}")
+        fa = r["fails_at_mps"]
+        lines.append(f"| {r['controller']} | " + " | ".join(cells) + f" | {'> max' if fa is None else f'{fa:g} m/s'} |")
+    return _write(out, "fail", rows, lines), errors
+
+
+def delay(scenario: str, variants: list, seeds: list[int], out: Path, *, duration_s: float | None,
+          jobs: int | None, warmup_s: float = runner.DEFAULT_WARMUP_S, levels=DELAY_LEVELS, limit_deg: float = FAIL_LIMIT_DEG):
+    specs = []
+    none = runner.Variant("none", "none")
+    specs += runner.build_specs(scenario, [none], seeds, duration_s=duration_s or 30.0, warmup_s=warmup_s)
+    for lv in levels:
+        faults = (f"latency:0:1e9:delay_ms={lv:g}",) if lv > 0 else ()
+        vs = [runner.Variant(f"{v.label}@delay{lv:g}ms", v.controller, dict(v.params), dict(v.daemon),
+                             dict(v.scenario), v.pid_scale) for v in variants if v.controller != "none"]
+        specs += runner.build_specs(scenario, vs, seeds, duration_s=duration_s or 30.0, warmup_s=warmup_s,
+                                    faults=faults)
+    recs, errors = _campaign(specs, out, jobs)
+    base = [r["attitude_l2_deg"] for r in recs if r["controller"] == "none"]
+    base_l2 = float(np.mean(base)) if base else math.nan
+    rows = []
+    for v in variants:
+        if v.controller == "none":
+            continue
+        per = {}
+        for lv in levels:
+            rs = [r for r in recs if r["controller"] == f"{v.label}@delay{lv:g}ms"]
+            if not rs:
+                continue
+            l2 = float(np.mean([r["attitude_l2_deg"] for r in rs]))
+            lost = any(metrics.tracking_lost(_truth(out, r), warmup_s=r["warmup_s"], limit_deg=limit_deg)
+                       or r.get("cuts") for r in rs)
+            per[lv] = {"attitude_l2_deg": l2, "beats_none": (l2 < base_l2) and not lost, "lost": lost}
+        margin, complete = None, True
+        for lv in levels:
+            if lv not in per:
+                complete = False  # a failed run: the margin is unknown from here on
+                break
+            if not per[lv]["beats_none"]:
+                break
+            margin = lv
+        rows.append({"controller": v.label, "levels": per, "delay_margin_ms": margin,
+                     "complete": complete, "at_largest": margin == levels[-1]})
+    lines = [f"# Delay margin: {scenario}, link latency both ways (sim_link latency fault)", "",
+             f"Autopilot alone (none): attitude L2 {base_l2:.2f} deg. Margin: largest delay up to which the "
+             "augmented loop stays better than that with tracking held; each cell: attitude L2 (deg), mean over seeds.",
+             "", "| controller | " + " | ".join(f"{lv:g} ms" for lv in levels) + " | margin |",
+             "|---|" + "---|" * len(levels) + "---|"]
+    for r in rows:
+        cells = []
+        for lv in levels:
+            h = r["levels"].get(lv)
+            cells.append("-" if h is None else f"{h['attitude_l2_deg']:.2f}"
+                         + (" LOST" if h["lost"] else ("" if h["beats_none"] else " (worse)")))
+        m = r["delay_margin_ms"]
+        txt = "none" if m is None else (f">= {m:g} ms (largest tested)" if r["at_largest"] else f"{m:g} ms")
+        if not r["complete"]:
+            txt = f"incomplete (failed run){'' if m is None else f', >= {m:g} ms'}"
+        lines.append(f"| {r['controller']} | " + " | ".join(cells) + f" | {txt} |")
+    return _write(out, "delay", {"none_attitude_l2_deg": base_l2, "rows": rows}, lines), errors
+
+
+def _write(out: Path, name: str, data, lines: list[str]) -> Path:
+    (out / f"{name}.json").write_text(json.dumps(data, indent=1, default=str))
+    p = out / f"{name}.md"
+    p.write_text("\n".join(lines) + "\n")
+    return p

@@ -1,0 +1,108 @@
+"""The ``dnacd eval`` subcommand (registered in dnacd/service/cli.py's EXTRA_COMMANDS).
+
+    dnacd eval --scenario exp1_circle --controllers none,mrac,dmrac,dnac --seeds 5 --out DIR
+               [--duration S] [--warmup S] [--jobs J] [--set [LABEL:]KEY=VALUE ...]
+               [--fault TYPE:START:END[:k=v]] [--report-only]
+
+Exit codes: 0 every run finished, 1 some run failed (the others are kept and
+reported), 2 bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+
+DEFAULT_CONTROLLERS = "none,mrac,dmrac,dnac"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", required=True, metavar="NAME_OR_PATH",
+                   help="sim_link scenario (exp1_circle, exp2_rose, ... or a TOML path)")
+    p.add_argument("--controllers", default=DEFAULT_CONTROLLERS, metavar="LIST",
+                   help="comma-separated controllers: names (none, mrac, dmrac, dnac, dnac_feedback, dnac_outer), "
+                        "pid_strong, or LABEL=NAME (default %(default)s)")
+    p.add_argument("--seeds", type=int, default=1, metavar="N", help="seeds first-seed..first-seed+N-1 (default 1)")
+    p.add_argument("--first-seed", type=int, default=0, metavar="S", help="first seed (default 0)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (runs kept for resuming)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="sim seconds per run (default: the scenario's duration_s)")
+    p.add_argument("--warmup", type=float, default=None, metavar="S",
+                   help="metrics over t >= this many sim seconds (default 5)")
+    p.add_argument("--jobs", type=int, default=None, metavar="J",
+                   help=f"runs in parallel (default: cores = {os.cpu_count()})")
+    p.add_argument("--set", action="append", default=[], metavar="[LABEL:]KEY=VALUE",
+                   help="override: controller.<name>.<key>, scenario.<key...> (e.g. scenario.autopilot.roll_p), "
+                        "or a daemon config key section.key; LABEL: prefix = that controller label only (repeatable)")
+    p.add_argument("--fault", action="append", default=[], metavar="TYPE:START_S:END_S[:k=v,...]",
+                   help="sim_link link fault for every run (repeatable), e.g. latency:0:1e9:delay_ms=20")
+    p.add_argument("--experiment", choices=("table", "adapt", "fail", "delay"), default="table",
+                   help="table: the paper's tables (default); adapt: time to adapt after the disturbances switch on; "
+                        "fail: fan speed ramped until tracking is lost; delay: link latency until the augmentation "
+                        "stops helping (docs/eval.md)")
+    p.add_argument("--report-only", action="store_true", help="do not fly: rebuild the report from DIR/runs")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+
+
+def main(args: argparse.Namespace) -> int:
+    from dnacd.tools.eval import plots, report, runner
+
+    if args.seeds < 1:
+        print(f"dnacd eval: --seeds {args.seeds}: must be >= 1", file=sys.stderr)
+        return 2
+    if args.jobs is not None and args.jobs < 1:
+        print(f"dnacd eval: --jobs {args.jobs}: must be >= 1", file=sys.stderr)
+        return 2
+    if args.duration is not None and not args.duration > 0:
+        print(f"dnacd eval: --duration {args.duration}: must be > 0", file=sys.stderr)
+        return 2
+    warmup = runner.DEFAULT_WARMUP_S if args.warmup is None else args.warmup
+    if args.duration is not None and args.duration <= warmup and args.experiment != "adapt":
+        print(f"dnacd eval: --duration {args.duration:g} leaves no metric window after the "
+              f"{warmup:g} s warm-up (--warmup)", file=sys.stderr)
+        return 2
+    try:
+        variants = runner.make_variants(args.controllers, args.set)
+        seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+        specs = runner.build_specs(args.scenario, variants, seeds, duration_s=args.duration,
+                                   warmup_s=warmup, faults=tuple(args.fault))
+        runner.scenario_table(args.scenario, {})  # fail fast on a bad scenario
+        for v in variants:
+            runner.scenario_table(args.scenario, v.scenario, v.pid_scale)
+    except runner.EvalError as e:
+        print(f"dnacd eval: {e}", file=sys.stderr)
+        return 2
+    os.makedirs(args.out, exist_ok=True)
+    if args.experiment != "table":
+        from dnacd.tools.eval import beyond
+
+        fn = getattr(beyond, args.experiment)
+        try:
+            md, errors = fn(args.scenario, variants, seeds, __import__("pathlib").Path(args.out),
+                            duration_s=args.duration, jobs=args.jobs, warmup_s=warmup)
+        except runner.EvalError as e:
+            print(f"dnacd eval: {e}", file=sys.stderr)
+            return 2
+        print(md.read_text())
+        print(f"wrote {md}")
+        return 1 if errors else 0
+    errors = []
+    if not args.report_only:
+        _, errors = runner.run_campaign(specs, args.out, jobs=args.jobs, progress=not args.quiet)
+        for s, err in errors:
+            print(f"dnacd eval: run {s.variant.label}/seed{s.seed} failed: {err}", file=sys.stderr)
+    recs = report.collect(args.out)
+    if not recs:
+        print(f"dnacd eval: no finished runs in {args.out}", file=sys.stderr)
+        return 1
+    order = [v.label for v in variants]
+    cmd = "dnacd eval " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else None
+    report.write_json(args.out, recs)
+    md = report.write_markdown(args.out, recs, order=order, command=cmd)
+    figs = [] if args.no_plots else plots.make_all(args.out, recs, order=order)
+    print(md.read_text())
+    print(f"wrote {md}, {os.path.join(args.out, 'results.json')}" + "".join(f", {f}" for f in figs))
+    return 1 if errors else 0

@@ -1,0 +1,562 @@
+"""Run evaluation flights: sim_link (lockstep) + the real daemon, over MAVLink UDP.
+
+One run = one (scenario, variant, seed): ``python -m sim_link --lockstep`` on
+``udpin:127.0.0.1:0`` and ``python -m dnacd run --config <generated TOML>``
+pointed at the port sim_link bound, exactly as onboard (the daemon does not
+know it is evaluated, apart from the keys in :data:`EVAL_DAEMON_CONFIG`).
+Each run lives in ``OUT/runs/<scenario>/<label>/seed<N>/`` with its generated
+scenario.toml and dnacd.toml, truth.csv, both processes' stderr, and
+metrics.json, written last and atomically: a run directory with a
+metrics.json whose ``spec`` equals the requested one is finished and is
+skipped on a rerun (resumable campaigns).
+
+Variants (:class:`Variant`): a label (the name in tables), the controller name
+the daemon builds, its ``[controller.<name>]`` parameters, daemon config
+overrides and scenario overrides (e.g. the autopilot gains for ``pid_strong``).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import copy
+import hashlib
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import tomllib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from dnacd.tomlwrite import to_toml as _to_toml
+from dnacd.tools.eval import metrics
+
+# Daemon config keys the evaluation sets, and why (everything else stays at the
+# service defaults). Lockstep stretches wall time (the vehicle waits for each
+# answer, and a training deadline step waits for the trainer), so the rules on
+# the wall clock must not fire on it: attitude staleness and heartbeat loss
+# (monotonic clock), step overruns (wall-time latency on a shared machine), a
+# busy trainer (wall seconds). hold_s = 0 and ramp_s = 0: full authority from
+# the first fresh ATTITUDE, so the daemon answers every tick from tick 0 (with
+# the service's 2 s ramp the first tick has authority 0 and goes unanswered,
+# which would cost a whole lockstep timeout); zero_offsets = 100: after a cut
+# the daemon keeps answering with zeros for 0.4 s instead of going silent.
+# FCU-time rules (tracking error, saturation, target/torque staleness) are the
+# service's.
+EVAL_DAEMON_CONFIG: dict[str, dict] = {
+    "controller": {"lockstep": True},
+    "telemetry": {"mode": "off"},
+    "trainer": {"hang_timeout_s": 120.0},
+    "watchdog": {"attitude_timeout_ms": 10000.0, "heartbeat_timeout_s": 60.0, "step_budget_us": 1e6,
+                 "hold_s": 0.0, "ramp_s": 0.0, "zero_offsets": 100},
+    "log": {"level": "warning"},
+}
+
+# Controllers with a background trainer, and the lockstep wait for it [s wall]
+# at a weight-apply deadline (the controller's default, 5 s, is exceeded on a
+# loaded 2-core machine by the worker's first cycle, which imports torch).
+TRAINER_CONTROLLERS = ("dnac", "dnac_feedback", "dnac_outer", "dmrac")
+TRAINER_TIMEOUT_S = 60.0
+
+# sim_link's wall-clock wait per tick for the daemon's answer [ms]. Longer than
+# any wait of the daemon (TRAINER_TIMEOUT_S), so the vehicle never advances
+# without its offset: the run does not depend on the machine's speed or load.
+# A run where it still happened records lockstep_timeouts > 0 (flagged in results.md).
+LOCKSTEP_TIMEOUT_MS = 90000.0
+
+# The stronger PID baseline ``pid_strong``: the autopilot's own roll/pitch
+# attitude gains raised by a bandwidth scale s with the damping ratio kept
+# (P * s^2, D * s of the vehicle file's gains; a scenario [autopilot]
+# override), s chosen by the sweep in dnacd/tools/bench/eval_sweep.py (docs/eval.md,
+# "Baseline gains").
+PID_STRONG_SCALE = 1.5
+
+# Evaluation labels that are not controller names.
+BUILTIN_VARIANTS: dict[str, dict] = {
+    "pid_strong": {"controller": "none", "pid_scale": PID_STRONG_SCALE},
+}
+
+DEFAULT_WARMUP_S = 5.0
+STALL_S = 120.0  # wall seconds without a daemon control step before a run is failed
+
+
+class EvalError(ValueError):
+    """A bad evaluation request (names the option and value) or a failed run."""
+
+
+@dataclass
+class Variant:
+    """What flies: label (table name), controller name, and overrides.
+
+    params: the ``[controller.<controller>]`` table; daemon: extra daemon config
+    sections {section: {key: value}}; scenario: nested overrides merged into the
+    scenario's TOML table (``{"autopilot": {"roll_p": 4.0}}``; list items by
+    index: ``{"disturbance": {"0": {"outlet_speed_mps": 10}}}``); pid_scale:
+    the autopilot's roll/pitch attitude gains scaled (P * s^2, D * s), applied
+    before the scenario overrides.
+    """
+
+    label: str
+    controller: str
+    params: dict = field(default_factory=dict)
+    daemon: dict = field(default_factory=dict)
+    scenario: dict = field(default_factory=dict)
+    pid_scale: float | None = None
+
+
+@dataclass
+class RunSpec:
+    """One run: scenario (name or path), variant, seed, sim duration [s] (None:
+    the scenario's), metric warm-up [s], sim link faults (``--fault`` strings)."""
+
+    scenario: str
+    variant: Variant
+    seed: int
+    duration_s: float | None = None
+    warmup_s: float = DEFAULT_WARMUP_S
+    faults: tuple = ()
+
+    def key(self) -> str:
+        """Stable hash of everything that determines the run's outcome."""
+        d = asdict(self)
+        if d["variant"]["pid_scale"] is None:
+            del d["variant"]["pid_scale"]
+        d["faults"] = list(self.faults)
+        d["eval"] = [EVAL_DAEMON_CONFIG, TRAINER_TIMEOUT_S, LOCKSTEP_TIMEOUT_MS]  # the harness too
+        return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+# -- --set parsing ---------------------------------------------------------------------------
+
+def parse_value(text: str):
+    """A --set value: a TOML value (number, bool, string, array) or a bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_set(item: str) -> tuple[str | None, str, object]:
+    """``[LABEL:]dotted.key=VALUE`` -> (label or None, dotted key, value)."""
+    key, sep, value = item.partition("=")
+    if not sep or not key:
+        raise EvalError(f"--set {item!r}: expected [LABEL:]section.key=VALUE")
+    label = None
+    if ":" in key:
+        label, key = key.split(":", 1)
+    if "." not in key:
+        raise EvalError(f"--set {item!r}: key {key!r} must be dotted (controller.dnac.gamma_w, "
+                        "scenario.autopilot.roll_p, watchdog.tracking_error_deg)")
+    return label, key.strip(), parse_value(value.strip())
+
+
+def _put(d: dict, dotted: list[str], value) -> None:
+    for k in dotted[:-1]:
+        d = d.setdefault(k, {})
+        if not isinstance(d, dict):
+            raise EvalError(f"--set: {'.'.join(dotted)}: {k!r} is not a table")
+    d[dotted[-1]] = value
+
+
+def apply_set(v: Variant, dotted: str, value) -> None:
+    """Apply one override to a variant: controller.<name>.<key> (only the
+    variant's own controller), scenario.<...>, else a daemon config key."""
+    parts = dotted.split(".")
+    if parts[0] == "controller" and len(parts) == 3:
+        if parts[1] == v.controller:
+            v.params[parts[2]] = value
+        return
+    if parts[0] == "scenario":
+        if len(parts) < 2:
+            raise EvalError(f"--set {dotted}: expected scenario.<key>")
+        _put(v.scenario, parts[1:], value)
+        return
+    if len(parts) != 2:
+        raise EvalError(f"--set {dotted}: expected section.key, controller.<name>.<key> or scenario.<...>")
+    v.daemon.setdefault(parts[0], {})[parts[1]] = value
+
+
+def make_variants(controllers: str | list[str], sets: list[str] = ()) -> list[Variant]:
+    """Variants from ``--controllers`` (``NAME``, ``LABEL=NAME`` or a built-in
+    label such as ``pid_strong``) and ``--set`` overrides (``LABEL:`` prefix:
+    that label only)."""
+    from dnacd.control import CONTROLLER_NAMES
+
+    items = controllers.split(",") if isinstance(controllers, str) else list(controllers)
+    out: list[Variant] = []
+    for it in (i.strip() for i in items):
+        if not it:
+            continue
+        label, sep, name = it.partition("=")
+        if not sep:
+            name = label
+        b = BUILTIN_VARIANTS.get(name)
+        if b is not None:
+            v = Variant(label, b["controller"], pid_scale=b.get("pid_scale"))
+        elif name in CONTROLLER_NAMES:
+            v = Variant(label, name)
+        else:
+            raise EvalError(f"--controllers: {name!r} is not a controller; allowed: "
+                            f"{', '.join(CONTROLLER_NAMES + tuple(BUILTIN_VARIANTS))} (or LABEL=NAME)")
+        if any(o.label == v.label for o in out):
+            raise EvalError(f"--controllers: label {v.label!r} given twice")
+        out.append(v)
+    if not out:
+        raise EvalError("--controllers: no controller given")
+    labels = {v.label for v in out}
+    for s in sets:
+        label, dotted, value = parse_set(s)
+        if label is not None and label not in labels:
+            raise EvalError(f"--set {s!r}: label {label!r} is not in --controllers ({', '.join(sorted(labels))})")
+        for v in out:
+            if label is None or v.label == label:
+                apply_set(v, dotted, value)
+    return out
+
+
+# -- generated files -------------------------------------------------------------------------
+
+def to_toml(d: dict) -> str:
+    """Serialize a run's scenario or daemon table (dnacd.tomlwrite); EvalError if it cannot."""
+    try:
+        return _to_toml(d)
+    except ValueError as e:
+        raise EvalError(str(e)) from None
+
+
+def _merge(base, over, where: str):
+    """Deep-merge scenario overrides; list items addressed by index keys."""
+    if isinstance(base, list) and isinstance(over, dict):
+        base = list(base)
+        for k, v in over.items():
+            try:
+                i = int(k)
+                base[i] = _merge(base[i], v, f"{where}.{k}")
+            except (ValueError, IndexError):
+                raise EvalError(f"scenario override {where}.{k}: no such list item (length {len(base)})") from None
+        return base
+    if isinstance(base, dict) and isinstance(over, dict):
+        out = dict(base)
+        for k, v in over.items():
+            out[k] = _merge(base[k], v, f"{where}.{k}") if k in base else v
+        return out
+    return over
+
+
+def pid_gains(raw: dict, scale: float) -> dict:
+    """Roll/pitch attitude P and D of the scenario's autopilot (vehicle file +
+    scenario [autopilot]) scaled in bandwidth: P * scale^2, D * scale."""
+    from sim_link.physics import VehicleError, load_vehicle
+
+    try:
+        base = {**load_vehicle(raw.get("vehicle", "quad_companion")).autopilot, **raw.get("autopilot", {})}
+    except VehicleError as e:
+        raise EvalError(str(e)) from None
+    return {f"{ax}_{g}": round(float(base[f"{ax}_{g}"]) * scale ** (2 if g == "p" else 1), 6)
+            for ax in ("roll", "pitch") for g in ("p", "d")}
+
+
+def scenario_table(scenario: str, overrides: dict, pid_scale: float | None = None) -> tuple[dict, dict]:
+    """(raw scenario table with pid_scale and overrides merged, its trajectory
+    table). Validated by sim_link's own parser; raises EvalError with its message."""
+    from sim_link.scenario import ScenarioError, parse_scenario, resolve_path
+
+    try:
+        path = resolve_path(scenario)
+        raw = tomllib.loads(path.read_text())
+    except (ScenarioError, OSError, tomllib.TOMLDecodeError) as e:
+        raise EvalError(f"--scenario {scenario!r}: {e}") from None
+    raw.setdefault("name", path.stem)
+    if pid_scale is not None:
+        raw = _merge(raw, {"autopilot": pid_gains(raw, pid_scale)}, "scenario")
+    raw = _merge(raw, overrides, "scenario")
+    try:
+        parse_scenario(copy.deepcopy(raw), str(path))
+    except ScenarioError as e:
+        raise EvalError(f"scenario {scenario!r} with overrides {overrides}: {e}") from None
+    return raw, raw.get("trajectory", {})
+
+
+def daemon_table(spec: RunSpec, endpoint: str, socket_path: str) -> dict:
+    """The daemon's config for one run (see EVAL_DAEMON_CONFIG for the why)."""
+    v = spec.variant
+    d = copy.deepcopy(EVAL_DAEMON_CONFIG)
+    d["link"] = {"endpoint": endpoint}
+    d["control"] = {"socket_path": socket_path, "socket_mode": "0600"}
+    d["controller"].update({"name": v.controller, "seed": int(spec.seed)})
+    for sec, kv in v.daemon.items():
+        d.setdefault(sec, {}).update(kv)
+    params = dict(v.params)
+    if v.controller in TRAINER_CONTROLLERS:
+        params.setdefault("trainer_timeout_s", TRAINER_TIMEOUT_S)
+    if params:
+        d["controller"][v.controller] = params
+    return d
+
+
+# -- one run ---------------------------------------------------------------------------------
+
+def run_dir(out: str | Path, spec: RunSpec) -> Path:
+    name = Path(spec.scenario).stem if spec.scenario.endswith(".toml") else spec.scenario
+    return Path(out) / "runs" / name / spec.variant.label / f"seed{spec.seed}"
+
+
+def load_done(rdir: Path, spec: RunSpec) -> dict | None:
+    """The finished record in rdir if it was made by this exact spec, else None."""
+    p = rdir / "metrics.json"
+    try:
+        rec = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+    return rec if rec.get("spec_key") == spec.key() and rec.get("ok") else None
+
+
+def _read_ready(proc: subprocess.Popen, timeout_s: float) -> str:
+    """Wait for sim_link's READY line; returns the bound endpoint."""
+    box: list = []
+
+    def reader() -> None:
+        for line in proc.stdout:
+            box.append(line)
+            if line.startswith("SIM_LINK READY "):
+                return
+
+    th = threading.Thread(target=reader, daemon=True)
+    th.start()
+    th.join(timeout_s)
+    for line in box:
+        if line.startswith("SIM_LINK READY "):
+            return line.split(" ", 2)[2].strip()
+    raise EvalError(f"sim_link not READY within {timeout_s} s (rc {proc.poll()})")
+
+
+def _stop_proc(p: subprocess.Popen | None, timeout_s: float = 10.0) -> None:
+    if p is None or p.poll() is not None:
+        return
+    p.send_signal(signal.SIGTERM)
+    try:
+        p.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait()
+
+
+def _status(sock: str) -> dict | None:
+    from dnacd.service.ctlsock import request
+
+    try:
+        r = request(sock, {"cmd": "status"}, timeout_s=2.0)
+    except Exception:
+        return None
+    return r.get("status") if r.get("ok") else None
+
+
+def run_one(spec: RunSpec, out: str | Path, *, wall_timeout_s: float | None = None) -> dict:
+    """Fly one run (or return its finished record); returns the record.
+
+    The record holds the spec, every metric of :func:`metrics.compute`, the
+    vehicle's summary and the daemon's last status figures. Raises EvalError
+    when a process fails (its stderr tail in the message); the run directory
+    keeps the logs and no metrics.json.
+    """
+    rdir = run_dir(out, spec)
+    done = load_done(rdir, spec)
+    if done is not None:
+        done["skipped"] = True
+        return done
+    if rdir.exists():
+        shutil.rmtree(rdir)
+    rdir.mkdir(parents=True)
+    raw, traj = scenario_table(spec.scenario, spec.variant.scenario, spec.variant.pid_scale)
+    duration = float(spec.duration_s if spec.duration_s is not None else raw.get("duration_s", 60.0))
+    (rdir / "scenario.toml").write_text(to_toml(raw))
+    if wall_timeout_s is None:
+        wall_timeout_s = 300.0 + 20.0 * duration
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    tmp = tempfile.mkdtemp(prefix="dnacd-eval-")  # short path: AF_UNIX paths are limited to 108 bytes
+    sock = os.path.join(tmp, "d.sock")
+    sim = dnacd = None
+    t0 = time.monotonic()
+    try:
+        cmd = [sys.executable, "-m", "sim_link", "--scenario", str(rdir / "scenario.toml"),
+               "--link", "udpin:127.0.0.1:0", "--lockstep", "--lockstep-timeout-ms", str(LOCKSTEP_TIMEOUT_MS),
+               "--duration", repr(duration), "--seed", str(spec.seed), "--truth", str(rdir / "truth.csv"),
+               "--progress-s", "1e9"]
+        for f in spec.faults:
+            cmd += ["--fault", f]
+        sim_err = open(rdir / "sim_link.stderr", "w")
+        sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=sim_err, text=True, env=env)
+        endpoint = _read_ready(sim, 60.0)
+        port = endpoint.rsplit(":", 1)[1]
+        cfg = daemon_table(spec, f"udpout:127.0.0.1:{port}", sock)
+        (rdir / "dnacd.toml").write_text(to_toml(cfg))
+        d_err = open(rdir / "dnacd.stderr", "w")
+        dnacd = subprocess.Popen([sys.executable, "-m", "dnacd", "run", "--config", str(rdir / "dnacd.toml")],
+                                 stdout=subprocess.DEVNULL, stderr=d_err, env=env)
+        status = None
+        out_lines: list[str] = []
+        th = threading.Thread(target=lambda: out_lines.extend(sim.stdout), daemon=True)
+        th.start()
+        deadline = t0 + wall_timeout_s
+        last_steps, last_change = -1, time.monotonic()
+        while sim.poll() is None:
+            if dnacd.poll() is not None:
+                raise EvalError(f"dnacd exited early (rc {dnacd.returncode}): {_tail(rdir / 'dnacd.stderr')}")
+            if time.monotonic() > deadline:
+                raise EvalError(f"run exceeded {wall_timeout_s:.0f} s wall time")
+            s = _status(sock)
+            if s is not None and sim.poll() is None:
+                status = s
+                steps = s.get("loop", {}).get("steps", 0)
+                if steps != last_steps:
+                    last_steps, last_change = steps, time.monotonic()
+            if time.monotonic() - last_change > STALL_S:
+                # The loop is not advancing (e.g. the daemon stopped answering and the
+                # vehicle waits a lockstep timeout per tick): fail now, not in an hour.
+                raise EvalError(f"no control step for {STALL_S:.0f} s (daemon at {last_steps} steps): "
+                                f"{_tail(rdir / 'dnacd.stderr')}")
+            time.sleep(0.5)
+        th.join(5.0)
+        if sim.returncode != 0:
+            raise EvalError(f"sim_link rc {sim.returncode}: {_tail(rdir / 'sim_link.stderr')}")
+        summary = next((json.loads(l[len("SIM_LINK SUMMARY "):]) for l in out_lines
+                        if l.startswith("SIM_LINK SUMMARY ")), None)
+        if summary is None:
+            raise EvalError("sim_link printed no SUMMARY line")
+        final = _status(sock) or status
+        from dnacd.service.ctlsock import request
+        try:
+            request(sock, {"cmd": "stop"}, timeout_s=5.0)
+            dnacd.wait(15.0)
+        except Exception:
+            _stop_proc(dnacd)
+    finally:
+        _stop_proc(sim)
+        _stop_proc(dnacd)
+        shutil.rmtree(tmp, ignore_errors=True)
+    wall = time.monotonic() - t0
+    from sim_link.truth import read_truth
+
+    cols = read_truth(rdir / "truth.csv")
+    authority = float(spec.variant.daemon.get("controller", {}).get("authority", 0.2))
+    lap = traj.get("period_s") if traj.get("type", "hover") != "hover" else None
+    m = metrics.compute(cols, warmup_s=spec.warmup_s, authority=authority, lap_s=lap)
+    st = status or {}
+    fin = final or {}
+    rec = {
+        "scenario": raw.get("name", spec.scenario), "controller": spec.variant.label,
+        "controller_name": spec.variant.controller, "seed": spec.seed, "duration_s": duration,
+        "warmup_s": spec.warmup_s, **{k: v for k, v in m.items()},
+        "lockstep_timeouts": summary.get("lockstep_timeouts"),
+        "offsets_accepted": summary.get("offsets_accepted"), "ticks": summary.get("ticks"),
+        # Cuts during the flight: the last status taken while sim_link still ran
+        # (after it ends the daemon cuts on the silent link, which is not a result).
+        "cuts": st.get("watchdog", {}).get("cuts", {}),
+        "trainer_cycles": fin.get("trainer", {}).get("cycles"),
+        "daemon_latency_us": fin.get("loop", {}).get("latency_us"),
+        "wall_s": round(wall, 2),
+        "params": spec.variant.params, "scenario_overrides": spec.variant.scenario,
+        "pid_scale": spec.variant.pid_scale, "autopilot_gains": pid_gains(raw, 1.0),
+        "vehicle_sha256": _vehicle_sha(raw),
+        "daemon_overrides": spec.variant.daemon, "faults": list(spec.faults),
+        "run_dir": str(rdir.relative_to(Path(out))), "spec_key": spec.key(), "ok": True,
+    }
+    tmp_p = rdir / "metrics.json.tmp"
+    tmp_p.write_text(json.dumps(rec, indent=1, default=_jsonable))
+    os.replace(tmp_p, rdir / "metrics.json")
+    return rec
+
+
+def _vehicle_sha(raw: dict) -> str:
+    """sha256 of the vehicle file flown (a report can tell mixed versions apart)."""
+    from sim_link.physics import VEHICLES_DIR
+
+    name = raw.get("vehicle", "quad_companion")
+    p = Path(name) if name.endswith(".toml") else VEHICLES_DIR / f"{name}.toml"
+    try:
+        return hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+    except OSError:
+        return ""
+
+
+def _jsonable(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return str(v)
+    return str(v)
+
+
+def _tail(p: Path, n: int = 800) -> str:
+    try:
+        return p.read_text()[-n:].strip()
+    except OSError:
+        return "(no stderr)"
+
+
+# -- campaigns -------------------------------------------------------------------------------
+
+class Progress:
+    """A one-line progress report on stderr (rewritten in place on a TTY)."""
+
+    def __init__(self, total: int, stream=None) -> None:
+        self.total = total
+        self.done = self.failed = self.skipped = 0
+        self.t0 = time.monotonic()
+        self.stream = stream or sys.stderr
+        self.tty = getattr(self.stream, "isatty", lambda: False)()
+        self.lock = threading.Lock()
+
+    def update(self, *, ok: bool, skipped: bool, label: str) -> None:
+        with self.lock:
+            self.done += 1
+            self.failed += 0 if ok else 1
+            self.skipped += 1 if skipped else 0
+            el = time.monotonic() - self.t0
+            ran = self.done - self.skipped
+            left = self.total - self.done
+            eta = el / ran * left if ran else float("nan")
+            width = 24
+            fill = int(width * self.done / max(1, self.total))
+            line = (f"eval [{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} "
+                    f"({self.skipped} kept, {self.failed} failed) {el:.0f} s elapsed, eta {eta:.0f} s  {label}")
+            self.stream.write(("\r" + line + " " * 8) if self.tty else line + "\n")
+            if self.tty and self.done == self.total:
+                self.stream.write("\n")
+            self.stream.flush()
+
+
+def run_campaign(specs: list[RunSpec], out: str | Path, *, jobs: int | None = None,
+                 progress: bool = True) -> tuple[list[dict], list[tuple[RunSpec, str]]]:
+    """Run every spec (finished ones are kept), ``jobs`` at a time (default:
+    the number of cores). Returns (records in spec order, [(spec, error)])."""
+    jobs = max(1, int(jobs or os.cpu_count() or 1))
+    prog = Progress(len(specs)) if progress else None
+    results: dict[int, dict] = {}
+    errors: list[tuple[RunSpec, str]] = []
+
+    def one(i: int, s: RunSpec):
+        try:
+            rec = run_one(s, out)
+            results[i] = rec
+            ok, skipped = True, bool(rec.get("skipped"))
+        except Exception as e:  # one failed run does not stop the campaign
+            errors.append((s, f"{type(e).__name__}: {e}"))
+            ok, skipped = False, False
+        if prog:
+            prog.update(ok=ok, skipped=skipped, label=f"{Path(s.scenario).stem}/{s.variant.label}/seed{s.seed}")
+
+    with cf.ThreadPoolExecutor(max_workers=jobs) as ex:
+        list(ex.map(lambda a: one(*a), enumerate(specs)))
+    return [results[i] for i in sorted(results)], errors
+
+
+def build_specs(scenario: str, variants: list[Variant], seeds: list[int], *, duration_s: float | None = None,
+                warmup_s: float = DEFAULT_WARMUP_S, faults: tuple = ()) -> list[RunSpec]:
+    """Every (variant, seed) of one scenario; seeds interleaved so partial
+    campaigns already cover every controller."""
+    return [RunSpec(scenario, v, s, duration_s, warmup_s, tuple(faults)) for s in seeds for v in variants]

@@ -1,0 +1,1 @@
+"""Batch training of the inner layers, off the fast path."""
