@@ -453,7 +453,7 @@ def cmd_resume(args: argparse.Namespace) -> int:
 
 
 def cmd_probe(args: argparse.Namespace) -> int:
-    from dnacd import probe
+    from dnacd.service import probe
 
     return probe.main(args)
 

@@ -159,14 +159,14 @@ def test_help_is_light_and_extras_are_lazy():
     import sys
 
     code = ("import sys, contextlib, io\n"
-            "from dnacd import cli\n"
+            "from dnacd.service import cli\n"
             "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
             "    rc = cli.main(['--help'])\n"
             "heavy = [m for m in ('torch', 'mavsdk', 'numpy', 'rerun') if m in sys.modules]\n"
             "print(rc, heavy, 'probe' in out.getvalue())\n")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert res.stdout.split("\n")[0] == "0 [] True", res.stdout + res.stderr
-    from dnacd import cli
+    from dnacd.service import cli
 
     for name in cli.available_extras():
         assert name in cli.EXTRA_COMMANDS

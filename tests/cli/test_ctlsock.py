@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from dnacd import ctlsock
+from dnacd.service import ctlsock
 from dnacd.service.ctlsock import AlreadyRunning, ControlServer, ControlSocketError, NotRunning, parse_mode, request
 
 

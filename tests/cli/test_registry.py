@@ -6,7 +6,7 @@ from __future__ import annotations
 import contextlib
 import io
 
-from dnacd import cli
+from dnacd.service import cli
 
 from . import fake_extra
 

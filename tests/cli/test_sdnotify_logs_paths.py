@@ -10,7 +10,7 @@ import stat
 
 import pytest
 
-from dnacd import logs, paths
+from dnacd.service import logs, paths
 from dnacd.service.sdnotify import Notifier
 
 
