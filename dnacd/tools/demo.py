@@ -96,7 +96,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         sim, ep = _start_sim(args.scenario, args.duration, truth, os.path.join(work, "sim_link.err"), port)
     except RuntimeError as e:
-        daemon._close_controller()
+        daemon.close_controller()
         print(f"dnacd demo: {e}", file=sys.stderr)
         return 1
     print(f"  vehicle {ep}", flush=True)

@@ -12,7 +12,7 @@ Three pieces, each usable alone:
   well-formed frames whose fields are hostile (NaN, +-Inf, huge angles,
   clock jumps back and forward, zero/non-unit quaternions).
 - :class:`ReceivePath`: the daemon's real receive path in-process
-  (``Daemon._on_data``: codec -> state -> watchdog -> controller -> offset
+  (``Pipeline.on_data``: codec -> state -> watchdog -> controller -> offset
   encoder) with a capturing transport; every sent offset is decoded and
   checked against the authority limit; exceptions that escape it, or that
   it had to swallow and log (``decode failed`` / ``handling X failed``),
@@ -221,32 +221,31 @@ class _ExcCounter(logging.Handler):
 
 class ReceivePath:
     """The daemon's receive path in-process (no socket, no event loop needed:
-    ``Daemon._on_data`` is the transport callback and runs synchronously).
+    :class:`dnacd.service.pipeline.Pipeline`, the daemon's transport callback, runs synchronously).
 
     overrides: dnacd.config dotted keys (e.g. ``{"link.signing_key_file": ...}``).
     After ``feed(data)``: ``offsets`` (every (c0, c1) sent), ``beyond`` (how
     many exceeded the limit or were not finite), ``escaped`` (exceptions
-    raised out of _on_data or logged by its catch-alls).
+    raised out of on_data or logged by its catch-alls).
     """
 
     def __init__(self, overrides: dict | None = None, controller: str = "dnac_outer") -> None:
         from dnacd.config import load_config
-        from dnacd.service.daemon import Daemon
-        from dnacd.link.codec import Codec
+        from dnacd.core.core import DaemonCore
+        from dnacd.link.stats import LinkStats
+        from dnacd.service.daemon import build_controller, build_messages
+        from dnacd.service.pipeline import Pipeline
 
         ov = {"controller.name": controller, "watchdog.hold_s": 0.0, "watchdog.ramp_s": 0.0}
         ov.update(overrides or {})
         self.cfg = load_config(None, ov)
-        d = self.daemon = Daemon(self.cfg)
-        d._build_controller()
-        c = self.cfg.link
-        d.codec = Codec(source_system=c.source_system, source_component=c.source_component,
-                        target_system=c.target_system, target_component=c.target_component,
-                        stats=d.stats, signing_key=self.cfg.signing_key,
-                        signing_link_id=c.signing_link_id, signing_required=c.signing_required,
-                        datagram=True)  # as the daemon's UDP link
-        d.transport = self.tx = _Capture()
-        self.limit = d.authority_limit
+        self.core = DaemonCore(self.cfg, build_controller(self.cfg))
+        self.tx = _Capture()
+        # datagram=True: as the daemon's UDP link
+        self.stats = LinkStats()
+        messages = build_messages(self.cfg, self.stats, datagram=True, periods_ms=self.core.period_ms)
+        self.pipeline = Pipeline(messages, self.core, self.tx.send)
+        self.limit = self.core.authority_limit
         self._rx = mav.MAVLink(None)
         self._rx.robust_parsing = True
         self.offsets: list[tuple[float, float]] = []
@@ -258,8 +257,8 @@ class ReceivePath:
 
     def feed(self, data: bytes) -> None:
         try:
-            self.daemon._on_data(data, time.perf_counter_ns())
-            self.daemon._decide(time.monotonic())
+            self.pipeline.on_data(data, time.perf_counter_ns())
+            self.pipeline.tick(time.monotonic())
         except Exception as e:  # escaped the receive path
             self.escaped += 1
             self.errors.append(repr(e))
@@ -283,7 +282,7 @@ class ReceivePath:
 
     def close(self) -> None:
         logging.getLogger("dnacd").removeHandler(self._exc)
-        self.daemon._close_controller()
+        self.core.controller.close()
 
 
 # -- the command ------------------------------------------------------------------------------

@@ -37,7 +37,7 @@ def fly_on(rp: ReceivePath, stream: VehicleStream) -> int:
     """Feed a clean stream again; return how many non-zero offsets came out."""
     n0 = len(rp.offsets)
     # Past any FCU clock the garbage may have moved forward.
-    stream.t_ms = max(stream.t_ms, (rp.daemon.vstate.t_us or 0) // 1000) + 4
+    stream.t_ms = max(stream.t_ms, (rp.core.vstate.t_us or 0) // 1000) + 4
     # A few clean ticks, then a HEARTBEAT re-arms (a hostile one may have said disarmed).
     engaged(rp, stream, 5)
     rp.feed(stream.heartbeat(armed=True))
@@ -128,14 +128,14 @@ def test_wrong_crc_is_counted_not_flown(path):
     s = VehicleStream(4)
     engaged(path, s)
     n0 = len(path.offsets)
-    c0 = path.daemon.stats.crc_errors
+    c0 = path.stats.crc_errors
     for _ in range(20):
         frames = s.tick()
         bad = bytearray(frames[-1])
         bad[-1] ^= 0x55  # the ATTITUDE's CRC
         path.feed(b"".join(frames[:-1]) + bytes(bad))
     check(path)
-    assert path.daemon.stats.crc_errors - c0 == 20
+    assert path.stats.crc_errors - c0 == 20
     assert len(path.offsets) - n0 <= 3  # no step runs on a rejected ATTITUDE (at most the zeros of a cut)
 
 
@@ -150,19 +150,19 @@ def test_wrong_signature_is_rejected(tmp_path, required):
         assert sum(1 for a, b in rp.offsets if a or b) > 10  # the signed stream is flown
         forged = VehicleStream(6, key=bytes(32))
         forged.t_ms = good.t_ms
-        n0, r0 = len(rp.offsets), rp.daemon.stats.signing_rejected
+        n0, r0 = len(rp.offsets), rp.stats.signing_rejected
         for _ in range(30):
             rp.feed(b"".join(forged.tick()))
         check(rp)
-        assert rp.daemon.stats.signing_rejected - r0 >= 90
+        assert rp.stats.signing_rejected - r0 >= 90
         assert not [o for o in rp.offsets[n0:] if o[0] or o[1]]  # nothing flown on forged frames
         if required:
             plain = VehicleStream(7)
             plain.t_ms = forged.t_ms
-            r1 = rp.daemon.stats.signing_rejected
+            r1 = rp.stats.signing_rejected
             for _ in range(10):
                 rp.feed(b"".join(plain.tick()))
-            assert rp.daemon.stats.signing_rejected - r1 >= 30
+            assert rp.stats.signing_rejected - r1 >= 30
         check(rp)
     finally:
         rp.close()
@@ -173,13 +173,13 @@ def test_foreign_system_ids_are_ignored(path):
     engaged(path, s)
     alien = VehicleStream(9, system=42)
     alien.t_ms = s.t_ms + 10_000  # would look like a jump in time if it were believed
-    f0 = path.daemon.stats.foreign_frames
-    t0 = path.daemon.vstate.t_us
+    f0 = path.stats.foreign_frames
+    t0 = path.core.vstate.t_us
     n0 = len(path.offsets)
     for _ in range(20):
         path.feed(b"".join(alien.tick()))
-    assert path.daemon.stats.foreign_frames - f0 >= 60
-    assert path.daemon.vstate.t_us == t0 and len(path.offsets) == n0
+    assert path.stats.foreign_frames - f0 >= 60
+    assert path.core.vstate.t_us == t0 and len(path.offsets) == n0
     check(path)
 
 

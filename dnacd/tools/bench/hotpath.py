@@ -4,9 +4,9 @@
 
 No sockets and no timing of the network: the bench vehicle's frames for N
 ticks (ATTITUDE_TARGET, ACTUATOR_CONTROL_TARGET, ATTITUDE, as on the wire)
-are fed straight into ``Daemon._on_data`` of a real :class:`dnacd.service.daemon.Daemon`
-(real codec, state, watchdog, controller; a transport whose send() only
-keeps the bytes), and into the echo reference's parse-and-answer path. Prints
+are fed straight into the daemon's receive path, a real
+:class:`dnacd.service.pipeline.Pipeline` (real codec, translator, core,
+controller; a send() that drops the bytes), and into the echo reference's parse-and-answer path. Prints
 
 - CPU per tick [us] (thread CPU time of the loop, so preemption by other
   processes is not counted) of: the echo path, the daemon with ``none``, the
@@ -26,24 +26,9 @@ import time
 from pymavlink.dialects.v20 import common as mav
 
 GROUPS = (("pymavlink", "pymavlink MAVLink parse/encode"), ("dnacd/control", "controller"),
-          ("dnacd/watchdog", "watchdog"), ("dnacd/state", "state (FCU clock, Euler rates)"),
-          ("dnacd/link", "link glue (codec, stats)"), ("dnacd/daemon", "daemon glue"))
-
-
-class _NullTransport:
-    up = True
-
-    def __init__(self) -> None:
-        self.sent = 0
-
-    def send(self, data: bytes) -> None:
-        self.sent += 1
-
-    def check(self) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
+          ("dnacd/core/watchdog", "watchdog"), ("dnacd/core/state", "state (FCU clock, Euler rates)"),
+          ("dnacd/link", "link glue (codec, translator, stats)"), ("dnacd/core/core", "core (the step)"),
+          ("dnacd/service", "shell (pipeline)"))
 
 
 def vehicle_frames(ticks: int) -> tuple[list[bytes], bytes]:
@@ -52,68 +37,72 @@ def vehicle_frames(ticks: int) -> tuple[list[bytes], bytes]:
 
     v = Vehicle(1000.0, 1, 0.1)
     out: list[bytes] = []
-    v._send = out.append  # keep the datagrams instead of sending them
+    v.send = out.append  # keep the datagrams instead of sending them
     for _ in range(ticks):
         v.tick()
     v.sock.close()
-    hb = v._frame(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_GENERIC,
+    hb = v.frame(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_GENERIC,
                                                 mav.MAV_MODE_FLAG_SAFETY_ARMED, 0, mav.MAV_STATE_ACTIVE, 3))
     return out, hb
 
 
-def make_daemon(controller: str):
+def make_pipeline(controller: str):
+    """The daemon's receive path (dnacd.service.pipeline.Pipeline) with the
+    default config at 1 kHz, sending into nothing."""
     from dnacd.config import load_config
-    from dnacd.service.daemon import Daemon
-    from dnacd.link.codec import Codec
+    from dnacd.core.core import DaemonCore
+    from dnacd.link.stats import LinkStats
+    from dnacd.service.daemon import build_controller, build_messages
+    from dnacd.service.pipeline import Pipeline
 
     cfg = load_config(None, {"controller": {"name": controller},
                              "streams": {"attitude_hz": 1000.0, "attitude_target_hz": 1000.0,
                                          "actuator_control_target_hz": 1000.0},
                              "watchdog": {"hold_s": 0.0, "ramp_s": 0.0}})
-    d = Daemon(cfg)
-    d.prepare()
-    c = cfg.link
-    d.codec = Codec(source_system=c.source_system, source_component=c.source_component,
-                    target_system=c.target_system, target_component=c.target_component, stats=d.stats)
-    d.transport = _NullTransport()
-    return d
+    core = DaemonCore(cfg, build_controller(cfg))
+    messages = build_messages(cfg, LinkStats(), datagram=True, periods_ms=core.period_ms)
+    return Pipeline(messages, core, _discard)
 
 
-def _feed(d, frames: list[bytes], hb: bytes, lo: int, hi: int) -> None:
-    on = d._on_data
+def _discard(data: bytes) -> None:
+    pass
+
+
+def _feed(p, frames: list[bytes], hb: bytes, lo: int, hi: int) -> None:
+    on = p.on_data
     for j in range(lo, hi):
         if j % 250 == 0:  # what the control task does between ticks, now and then
             on(hb, time.perf_counter_ns())
-            d._decide(time.monotonic())
-            d._poll_health()
+            p.tick(time.monotonic())
         for b in frames[3 * j:3 * j + 3]:
             on(b, time.perf_counter_ns())
 
 
 def daemon_cpu_per_tick_us(controller: str, frames, hb, ticks: int, profile: bool = False):
-    d = make_daemon(controller)
+    d = make_pipeline(controller)
     try:
         warm = min(1000, ticks // 4)
         _feed(d, frames, hb, 0, warm)
-        if d.wd.state != "engaged":
-            raise RuntimeError(f"watchdog {d.wd.state} after warm-up (active: {sorted(d.wd.active)})")
+        wd = d.core.wd
+        if wd.state != "engaged":
+            raise RuntimeError(f"watchdog {wd.state} after warm-up (active: {sorted(wd.active)})")
         c0 = time.thread_time_ns()
         _feed(d, frames, hb, warm, ticks)
         per_tick = (time.thread_time_ns() - c0) / (ticks - warm) / 1000.0
         prof = None
         if profile:
             prof = cProfile.Profile()
-            d2 = make_daemon(controller)
+            d2 = make_pipeline(controller)
             try:
                 _feed(d2, frames, hb, 0, warm)
                 prof.enable()
                 _feed(d2, frames, hb, warm, ticks)
                 prof.disable()
             finally:
-                d2.controller.close()
-        return per_tick, d.offsets_sent, prof
+                d2.core.controller.close()
+        return per_tick, d.core.offsets_sent, prof
     finally:
-        d.controller.close()
+        d.core.controller.close()
 
 
 def echo_cpu_per_tick_us(frames, ticks: int) -> float:

@@ -97,18 +97,18 @@ class Vehicle:
         self.stop = False
 
     # -- sending ----------------------------------------------------------------
-    def _frame(self, msg) -> bytes:
+    def frame(self, msg) -> bytes:
         self.mav.send(msg)
         return self._sink.buf
 
-    def _send(self, b: bytes) -> None:
+    def send(self, b: bytes) -> None:
         try:
             self.sock.sendto(b, self.peer)
         except OSError:
             pass  # companion gone (ICMP unreachable): keep the schedule
 
     def heartbeat(self) -> None:
-        self._send(self._frame(mav.MAVLink_heartbeat_message(
+        self.send(self.frame(mav.MAVLink_heartbeat_message(
             mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_GENERIC,
             mav.MAV_MODE_FLAG_SAFETY_ARMED | mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0,
             mav.MAV_STATE_ACTIVE, 3)))
@@ -126,15 +126,15 @@ class Vehicle:
         droll, dpitch = 0.1 * w * math.cos(w * t), -0.05 * w * math.sin(w * t)
         rd, pd = 0.1 * math.sin(w * t + 0.2), 0.05 * math.cos(w * t + 0.2)
         drd, dpd = 0.1 * w * math.cos(w * t + 0.2), -0.05 * w * math.sin(w * t + 0.2)
-        att_t = self._frame(mav.MAVLink_attitude_target_message(
+        att_t = self.frame(mav.MAVLink_attitude_target_message(
             t_ms, 0, euler_to_quat(rd, pd, 0.0), drd, dpd, 0.0, 0.5))
-        act = self._frame(mav.MAVLink_actuator_control_target_message(
+        act = self.frame(mav.MAVLink_actuator_control_target_message(
             t_ms * 1000, 0, [0.02 * math.sin(w * t), -0.01 * math.cos(w * t), 0.0, 0.5, 0, 0, 0, 0]))
-        att = self._frame(mav.MAVLink_attitude_message(t_ms, roll, pitch, 0.0, droll, dpitch, 0.0))
-        self._send(att_t)
-        self._send(act)
+        att = self.frame(mav.MAVLink_attitude_message(t_ms, roll, pitch, 0.0, droll, dpitch, 0.0))
+        self.send(att_t)
+        self.send(act)
         self.send_ns[i] = time.perf_counter_ns()
-        self._send(att)
+        self.send(att)
         self.n = i + 1
 
     # -- receiving --------------------------------------------------------------
@@ -160,7 +160,7 @@ class Vehicle:
                     self._reply(m.time_usec, t_rx)
                 elif mid == mav.MAVLINK_MSG_ID_COMMAND_LONG and m.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
                     self.acks += 1
-                    self._send(self._frame(mav.MAVLink_command_ack_message(
+                    self.send(self.frame(mav.MAVLink_command_ack_message(
                         m.command, mav.MAV_RESULT_ACCEPTED, 0, 0, m.get_srcSystem(), m.get_srcComponent())))
 
     def _reply(self, time_usec: int, t_rx: int) -> None:

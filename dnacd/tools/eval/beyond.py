@@ -65,7 +65,7 @@ def adapt(scenario: str, variants: list, seeds: list[int], out: Path, *, duratio
           jobs: int | None, warmup_s: float | None = None, t_on_s: float = ADAPT_T_ON_S, threshold_deg: float = ADAPT_THRESHOLD_DEG):
     over = {"disturbance": {str(i): {"start_s": t_on_s} for i in _disturbance_indices(scenario)}}
     vs = [runner.Variant(v.label, v.controller, dict(v.params), dict(v.daemon),
-                         runner._merge(v.scenario, over, "scenario"), v.pid_scale) for v in variants]
+                         runner.merge_tables(v.scenario, over, "scenario"), v.pid_scale) for v in variants]
     specs = runner.build_specs(scenario, vs, seeds, duration_s=duration_s or 45.0, warmup_s=t_on_s)
     recs, errors = _campaign(specs, out, jobs)
     rows = []
@@ -95,7 +95,7 @@ def fail(scenario: str, variants: list, seeds: list[int], out: Path, *, duration
         for lv in levels:
             over = {"disturbance": {str(fi): {"outlet_speed_mps": float(lv)}}}
             vs.append(runner.Variant(f"{v.label}@fan{lv:g}", v.controller, dict(v.params), dict(v.daemon),
-                                     runner._merge(v.scenario, over, "scenario"), v.pid_scale))
+                                     runner.merge_tables(v.scenario, over, "scenario"), v.pid_scale))
             meta.append((v.label, lv))
     specs = runner.build_specs(scenario, vs, seeds, duration_s=duration_s or 20.0, warmup_s=warmup_s)
     recs, errors = _campaign(specs, out, jobs)

@@ -230,21 +230,21 @@ def to_toml(d: dict) -> str:
         raise EvalError(str(e)) from None
 
 
-def _merge(base, over, where: str):
+def merge_tables(base, over, where: str):
     """Deep-merge scenario overrides; list items addressed by index keys."""
     if isinstance(base, list) and isinstance(over, dict):
         base = list(base)
         for k, v in over.items():
             try:
                 i = int(k)
-                base[i] = _merge(base[i], v, f"{where}.{k}")
+                base[i] = merge_tables(base[i], v, f"{where}.{k}")
             except (ValueError, IndexError):
                 raise EvalError(f"scenario override {where}.{k}: no such list item (length {len(base)})") from None
         return base
     if isinstance(base, dict) and isinstance(over, dict):
         out = dict(base)
         for k, v in over.items():
-            out[k] = _merge(base[k], v, f"{where}.{k}") if k in base else v
+            out[k] = merge_tables(base[k], v, f"{where}.{k}") if k in base else v
         return out
     return over
 
@@ -274,8 +274,8 @@ def scenario_table(scenario: str, overrides: dict, pid_scale: float | None = Non
         raise EvalError(f"--scenario {scenario!r}: {e}") from None
     raw.setdefault("name", path.stem)
     if pid_scale is not None:
-        raw = _merge(raw, {"autopilot": pid_gains(raw, pid_scale)}, "scenario")
-    raw = _merge(raw, overrides, "scenario")
+        raw = merge_tables(raw, {"autopilot": pid_gains(raw, pid_scale)}, "scenario")
+    raw = merge_tables(raw, overrides, "scenario")
     try:
         parse_scenario(copy.deepcopy(raw), str(path))
     except ScenarioError as e:
