@@ -35,6 +35,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MAVLink 2 signing key file (32 raw bytes or 64 hex chars): sign all frames sent")
     p.add_argument("--signing-required", action="store_true",
                    help="with --signing-key: drop unsigned and badly signed frames (counted in the summary)")
+    p.add_argument("--autopilot", choices=("python", "rosflight"), default=None,
+                   help="attitude autopilot: sim_link's Python one or the ROSflight firmware SIL "
+                        "(default: the scenario's [autopilot] backend, else python)")
+    p.add_argument("--fw-param", action="append", default=[], metavar="NAME=VALUE",
+                   help="rosflight backend: firmware param over the presets (repeatable), e.g. PID_ROLL_ANG_P=0.3")
     p.add_argument("--progress-s", type=float, default=5.0, help="sim seconds between progress lines on stderr (default %(default)s)")
     return p
 
@@ -65,22 +70,46 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sim_link: error: {e}", file=sys.stderr)
         return 2
     seed = scn.seed if args.seed is None else args.seed
-    from .core import Sim
-
-    sim = Sim(scn, seed=seed)
+    backend = args.autopilot or scn.autopilot_backend
     faults = FaultSet(list(scn.faults) + extra, seed=seed)
+    fw_params = {}
+    if backend == "rosflight":
+        from . import backend_rosflight as brf
+
+        try:
+            brf.check_faults(faults)
+            for kv in args.fw_param:
+                k, sep, v = kv.partition("=")
+                if not sep:
+                    raise ValueError(f"--fw-param {kv!r}: expected NAME=VALUE")
+                fw_params[k] = float(v) if "." in v or "e" in v.lower() else int(v)
+        except ValueError as e:
+            print(f"sim_link: error: {e}", file=sys.stderr)
+            return 2
+        sim = brf.make_sim(scn, seed=seed)
+    else:
+        from .core import Sim
+
+        sim = Sim(scn, seed=seed)
     opts = LinkOptions(
         endpoint=args.link, lockstep=args.lockstep, lockstep_timeout_ms=args.lockstep_timeout_ms,
         duration_s=args.duration, speed=args.speed, truth_path=args.truth, rx_log_path=args.rx_log,
         progress_every_s=args.progress_s, seed=seed, signing_key=key, signing_required=args.signing_required,
     )
-    link = VehicleLink(sim, scn, faults, opts)
+    if backend == "rosflight":
+        try:
+            link = brf.RosflightLink(sim, scn, faults, opts, fw_params)
+        except brf.BackendError as e:
+            print(f"sim_link: error: {e}", file=sys.stderr)
+            return 1
+    else:
+        link = VehicleLink(sim, scn, faults, opts)
 
     async def amain() -> int:
         loop = asyncio.get_running_loop()
         try:
             bound = await link.start()
-        except OSError as e:
+        except Exception as e:  # noqa: BLE001 - OSError, or the firmware not starting
             print(f"sim_link: error: cannot open {args.link}: {e}", file=sys.stderr)
             link.close()
             return 1

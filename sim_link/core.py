@@ -114,6 +114,10 @@ class Sim:
         self._gyro_noise = (0.0, 0.0, 0.0)
         self._pending_inner = False
         self._cmd_dirty = True
+        # Per-motor commands [0..1 of thrust_max_n] from an external autopilot
+        # (sim_link.backend_rosflight: the firmware's mixer): replaces the Python
+        # attitude PID + mixer at each tick while set; the outer loop still runs.
+        self.external_motor_cmd: tuple | None = None
         self._update_state(self.dt)
         self._update_disturbances(0.0, sensor_tick=True)
         self._on_tick()
@@ -318,10 +322,13 @@ class Sim:
         ph, ap = self.phys, self.ap
         if self._pending_inner:
             # Step 3 of a tick: attitude PID + offset -> mixer.
-            ap.inner(self.t_s, self.tick_s, self._sens_rpy, self._sens_gyro)
-            sc = self.vp.torque_scale_nm
-            tt = ap.torque_total
-            self._motor_cmd = ph.mix(ap.thrust_n, (tt[0] * sc[0], tt[1] * sc[1], tt[2] * sc[2]))
+            if self.external_motor_cmd is not None:
+                self._motor_cmd = list(self.external_motor_cmd)
+            else:
+                ap.inner(self.t_s, self.tick_s, self._sens_rpy, self._sens_gyro)
+                sc = self.vp.torque_scale_nm
+                tt = ap.torque_total
+                self._motor_cmd = ph.mix(ap.thrust_n, (tt[0] * sc[0], tt[1] * sc[1], tt[2] * sc[2]))
             self._pending_inner = False
             self._cmd_dirty = True
         if self._cmd_dirty:

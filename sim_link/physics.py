@@ -58,6 +58,7 @@ class VehicleParams:
     drag_cd_area_m2: tuple[float, float, float]
     torque_scale_nm: tuple[float, float, float]  # N m per 1.0 normalized roll, pitch, yaw
     autopilot: dict  # raw [autopilot] table, validated by sim_link.autopilot
+    rosflight: dict = None  # raw [rosflight] table: firmware params for sim_link.backend_rosflight
 
     @property
     def motor_xy_m(self) -> tuple[tuple[float, float], ...]:
@@ -78,6 +79,7 @@ _VEHICLE_KEYS = {
     "aero": {"air_density_kgm3", "drag_cd_area_m2"},
     "torque_normalization": {"roll_nm", "pitch_nm", "yaw_nm"},
     "autopilot": None,  # checked by the autopilot module
+    "rosflight": None,  # firmware params NAME = number, checked by the firmware itself
 }
 
 
@@ -146,6 +148,7 @@ def load_vehicle(name_or_path: str) -> VehicleParams:
             _pos("torque_normalization.yaw_nm", t["yaw_nm"]),
         ),
         autopilot=dict(raw["autopilot"]),
+        rosflight=dict(raw.get("rosflight", {})),
     )
 
 

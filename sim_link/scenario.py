@@ -54,6 +54,11 @@ class Scenario:
     trajectory: dict = field(default_factory=lambda: {"type": "hover"})
     initial: dict = field(default_factory=dict)
     autopilot: dict = field(default_factory=dict)
+    # [autopilot] backend: "python" (sim_link.autopilot) or "rosflight" (the
+    # firmware SIL, sim_link.backend_rosflight); rosflight_params: firmware
+    # params NAME = value applied over the backend's presets.
+    autopilot_backend: str = "python"
+    rosflight_params: dict = field(default_factory=dict)
     disturbances: tuple[DisturbanceSpec, ...] = ()
     faults: list = field(default_factory=list)
 
@@ -159,6 +164,15 @@ def parse_scenario(raw: dict, path: str = "<dict>") -> Scenario:
     ap = raw.get("autopilot", {})
     if not isinstance(ap, dict):
         raise ScenarioError(f"{path}: [autopilot] must be a table")
+    ap = dict(ap)
+    backend = ap.pop("backend", "python")
+    if backend not in ("python", "rosflight"):
+        raise ScenarioError(f"{path}: [autopilot] backend={backend!r}: expected 'python' or 'rosflight'")
+    kw["autopilot_backend"] = backend
+    fwp = ap.pop("rosflight_params", {})
+    if not (isinstance(fwp, dict) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in fwp.values())):
+        raise ScenarioError(f"{path}: [autopilot] rosflight_params must be a table of NAME = number")
+    kw["rosflight_params"] = dict(fwp)
     try:
         AutopilotParams.from_dict({**vp.autopilot, **ap}, where=f"{path}: [autopilot]")
     except AutopilotError as exc:

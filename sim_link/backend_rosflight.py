@@ -1,0 +1,589 @@
+"""sim_link with the ROSflight firmware as its autopilot (issue 12 item 3).
+
+Physics, disturbances, trajectory, faults and ground truth are sim_link's
+(:class:`sim_link.core.Sim`); the Python attitude PID + mixer is replaced by
+``rosflight_sil`` (started and stopped here). Per IMU tick k (t_k = k * 2500 us):
+
+1. sensors of t_k (sim_link.sensors: specific force + gyro in body FRD, baro,
+   mag, battery, RC) -> STEP(t_k); the firmware estimates, runs its PID (+ the
+   held offset) and mixer; the REPLY's motor outputs [0..1] become sim_link's
+   per-motor commands (fraction of thrust_max_n: thrust linear in the PWM
+   output, then sim_link's first-order motor lag) for [t_k, t_k+1);
+2. the firmware's MAVLink output of that step (TORQUE_REPORT time_usec = t_k,
+   ...) is RELAYED whole-frame to the companion link (tx faults apply);
+3. lockstep: wait for the companion's TORQUE_OFFSET(time_usec = t_k) (matched
+   on arrival, like sim_link.server) or the lockstep timeout, relay what the rx
+   faults let through to the SIL and POLL until REPLY.last_offset_time_usec ==
+   t_k (applied at the next control step, as on the board);
+4. physics integrates to t_k+1; sim_link's outer loop (sim_link.autopilot's
+   position/velocity cascade, the same code the Python backend flies) computes
+   the attitude target of t_k+1 and sends it as OFFBOARD_CONTROL (mode
+   ROLL_PITCH_YAWRATE_THROTTLE) from its own UDP socket ("REEF Control"),
+   which the SIL reads before the next STEP.
+
+Before t = 0 the vehicle sits in a jig at its initial pose (physics frozen,
+IMU at rest): the firmware boots, calibrates the accelerometer
+(ROSFLIGHT_CMD ACCEL_CALIBRATION), its estimator initialises, it is armed
+with the RC arm switch, offboard commands start and the RC throttle is raised
+(TAKE_MIN_THR: throttle = min(RC, offboard)); then the jig releases the
+vehicle in hover. The FCU clock at release is ``fcu_epoch_us``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import csv
+import dataclasses
+import heapq
+import math
+import os
+import select
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+from sim_link import sensors
+from sim_link.rosflight import dialect, locate
+from sim_link.rosflight.sim_protocol import (BARO_VALID, BATTERY_VALID, MAG_VALID, RC_VALID, SimClient, Step)
+
+IMU_US = 2500  # 400 Hz: ROSflight's IMU/control rate; one STEP per control step
+PHYSICS_HZ = 2000.0  # integer multiple of 400 Hz (sim_link's 1000 Hz is not)
+# Firmware params the vehicle needs (README "Arming, RC and offboard"): quad-X
+# mixer, a valid failsafe throttle, 8 RC channels, arm switch on channel 5
+# (index 4), override switches on channel 6 so they do not collide with it.
+PRESETS = {
+    "PRIMARY_MIXER": 2, "FAILSAFE_THR": 0.3, "RC_NUM_CHN": 8, "RC_ARM_CHN": 4,
+    "RC_THR_OVRD_CHN": 5, "RC_ATT_OVRD_CHN": 5,
+}
+RC_MAX_THR_DEFAULT = 0.7  # ROSflight's RC_MAX_THR: throttle 1.0 -> 0.7 per motor
+YAW_P_PER_S = 2.0  # REEF-side yaw loop: yaw-rate command per rad of yaw error [1/s]
+# ROSflight quad-X output i -> sim_link motor (sim_link numbers PX4-style:
+# 0 FR CCW, 1 RL CCW, 2 FL CW, 3 RR CW; ROSflight's mixer: 0 FR, 1 RR, 2 RL, 3 FL).
+FW_TO_SIM = (0, 2, 3, 1)  # sim motor j takes firmware output FW_TO_SIM[j]
+ERR_NAMES = {0x01: "invalid_mixer", 0x04: "rc_lost", 0x08: "unhealthy_estimator",
+             0x20: "uncalibrated_imu", 0x80: "invalid_failsafe"}
+
+RX_LOG_COLUMNS = (
+    "wall_time_s", "sim_t_s", "fcu_time_usec", "time_usec", "control0", "control1",
+    "group_mlx", "src_system", "src_component", "target_system", "target_component",
+    "accepted", "reason",
+)
+
+
+class BackendError(RuntimeError):
+    """The firmware is missing or did not come up."""
+
+
+class SilProcess:
+    """rosflight_sil with presets; ports from its start-up lines."""
+
+    def __init__(self, params: dict, binary=None, log=None) -> None:
+        binary = binary or locate.sil_binary()
+        if binary is None:
+            raise BackendError(f"rosflight_sil not available: {locate.reason()}")
+        args = [str(binary), "--mavlink-udp", "0", "--sim-port", "0"]
+        for k, v in params.items():
+            args += ["--param", f"{k}={v}"]
+        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        self.ports: dict[str, int] = {}
+        ready = False
+        deadline = time.monotonic() + 10.0
+        while not ready and time.monotonic() < deadline:
+            line = self.proc.stdout.readline()
+            if not line:
+                raise BackendError(f"rosflight_sil exited during start-up (rc {self.proc.poll()})")
+            w = line.split()
+            if w[:2] == ["ROSFLIGHT_SIL", "MAVLINK"]:
+                self.ports["mavlink"] = int(w[3].rsplit(":", 1)[1])
+            elif w[:2] == ["ROSFLIGHT_SIL", "SIM"]:
+                self.ports["sim"] = int(w[3].rsplit(":", 1)[1])
+            elif w[:2] == ["ROSFLIGHT_SIL", "READY"]:
+                ready = True
+        if not ready:
+            self.stop()
+            raise BackendError("rosflight_sil did not print READY within 10 s")
+        # Later lines (PEER ..., RESET_REQUESTED) are drained by a thread: closing
+        # the pipe would kill the SIL with SIGPIPE at its next print.
+        self.lines: list[str] = []
+        threading.Thread(target=self._read_lines, daemon=True).start()
+        self.sim = SimClient(self.ports["sim"], timeout=5.0)
+
+    def _read_lines(self) -> None:
+        for line in self.proc.stdout:
+            if len(self.lines) < 100:
+                self.lines.append(line.rstrip())
+
+    def stop(self) -> None:
+        try:
+            if getattr(self, "sim", None) is not None:
+                self.sim.quit()
+            self.proc.wait(timeout=5)
+        except Exception:  # noqa: BLE001 - make sure it is gone
+            self.proc.kill()
+            self.proc.wait()
+        if getattr(self, "sim", None) is not None:
+            self.sim.close()
+            self.sim = None
+
+
+def _udp(rcvbuf: int = 1 << 22) -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+    s.bind(("127.0.0.1", 0))
+    s.setblocking(False)
+    return s
+
+
+def _drain(sock: socket.socket) -> list[bytes]:
+    out = []
+    while True:
+        try:
+            out.append(sock.recv(65536))
+        except BlockingIOError:
+            return out
+
+
+class RosflightLink:
+    """Drop-in for sim_link.server.VehicleLink (same start/run/request_stop/close
+    contract and summary keys, plus the firmware's ``fw_*`` counters)."""
+
+    def __init__(self, sim, scenario, faults, opts, fw_params: dict | None = None) -> None:
+        from sim_link.transports import make_transport
+
+        self.sim, self.scn, self.faults, self.opts = sim, scenario, faults, opts
+        self.log = opts.log or (lambda line: print(line, file=sys.stderr, flush=True))
+        if int(round(sim.tick_s * 1e6)) != IMU_US:
+            raise BackendError(f"Sim tick {sim.tick_s} s: the rosflight backend needs {IMU_US} us (make_sim())")
+        # presets < vehicle [rosflight] < scenario [autopilot] rosflight_params < CLI --fw-param
+        self.params = {**PRESETS, **(sim.vp.rosflight or {}),
+                       **dict(getattr(scenario, "rosflight_params", {}) or {}), **(fw_params or {})}
+        self.rc_max_thr = float(self.params.get("RC_MAX_THR", RC_MAX_THR_DEFAULT))
+        dur = opts.duration_s if opts.duration_s is not None else scenario.duration_s
+        self.duration_s = math.inf if dur is None else float(dur)
+        self.mav = dialect.load_dialect()
+        self._enc = self.mav.MAVLink(None, srcSystem=1, srcComponent=1)  # heartbeats while holding
+        self._reef = self.mav.MAVLink(None, srcSystem=255, srcComponent=1)  # REEF Control's encoder
+        self._fw_parser = self.mav.MAVLink(None)
+        self._fw_parser.robust_parsing = True
+        self.transport = make_transport(opts.endpoint, self._on_data)
+        self._peer_parsers: dict = {}
+        self.sil: SilProcess | None = None
+        self.relay_sock = self.reef_sock = None
+        self.fcu_epoch_us = IMU_US  # the SIL takes the first STEP at t > 0
+        self.t_us = 0  # sim time since release [us]
+        self._tx_heap: list = []
+        self._rx_heap: list = []
+        self._seq = 0
+        self._awaited: int | None = None
+        self._wake: asyncio.Future | None = None
+        self._peer_heard = False
+        self._stop = False
+        self.stopped_by = "duration"
+        self.reply = None
+        self.tr = None  # TORQUE_REPORT of the current tick
+        self.att_est = (0.0, 0.0, 0.0)
+        self.last_offset = (0.0, 0.0)
+        self.last_offset_usec = -1
+        self._err2 = 0.0
+        self._offboard = (0.0, 0.0, 0.0, 0.0)  # roll [rad], pitch [rad], yaw rate [rad/s], throttle [0..1]
+        self.rc = [1500, 1500, 1000, 1500, 1000, 1000, 1000, 1000]
+        self.c = {k: 0 for k in (
+            "ticks", "offsets_rx", "offsets_forwarded", "lockstep_waits", "lockstep_timeouts", "rx_messages",
+            "rx_bad_frames", "tx_frames", "tx_lost_silent", "rx_lost_silent", "overruns", "polls",
+            "offboard_sent", "peer_heartbeats")}
+        self._truth = None
+        self._rxlog = self._rxlog_f = None
+        self._pending_log: list = []
+
+    # ------------------------------------------------------------ time
+    @property
+    def t_s(self) -> float:
+        return self.t_us / 1e6
+
+    @property
+    def fcu_us(self) -> int:
+        return self.fcu_epoch_us + self.t_us
+
+    # ------------------------------------------------------------ companion side
+    def _on_data(self, data: bytes, peer) -> None:
+        p = self._peer_parsers.get(peer)
+        if p is None:
+            p = self._peer_parsers[peer] = self.mav.MAVLink(None)
+            p.robust_parsing = True
+        try:
+            msgs = p.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - bad input must never stop the vehicle
+            msgs = []
+        items = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.c["rx_bad_frames"] += 1
+                continue
+            self.c["rx_messages"] += 1
+            name = m.get_type()
+            if name == "HEARTBEAT":
+                self.c["peer_heartbeats"] += 1
+            elif name == "TORQUE_OFFSET":
+                self.c["offsets_rx"] += 1
+                if self._awaited is not None and m.time_usec == self._awaited:
+                    self._awaited = None
+                    self._wakeup("answer")
+            items.append((self.t_s, bytes(m.get_msgbuf()), m))
+        if not items:
+            return
+        if not self._peer_heard:
+            self._peer_heard = True
+            self._wakeup("peer")
+        if self.faults.silent(self.t_s):
+            self.c["rx_lost_silent"] += len(items)
+            return
+        for it in self.faults.packets(self.t_s, "rx", items):
+            self._seq += 1
+            heapq.heappush(self._rx_heap, (it[0], self._seq, it[1], it[2]))
+
+    def _release_rx(self) -> int:
+        """Relay companion frames due now to the SIL; returns how many TORQUE_OFFSETs."""
+        t = self.t_s + 1e-9
+        silent = self.faults.silent(self.t_s)
+        n_off = 0
+        while self._rx_heap and self._rx_heap[0][0] <= t:
+            _, _, frame, msg = heapq.heappop(self._rx_heap)
+            if silent:
+                self.c["rx_lost_silent"] += 1
+                continue
+            # Whole frames as received (a corrupted one too: the firmware's CRC check rejects it).
+            self.relay_sock.sendto(frame, self.sil_mav_addr)
+            if msg is not None and msg.get_type() == "TORQUE_OFFSET":
+                n_off += 1
+                self.c["offsets_forwarded"] += 1
+                self._pending_log.append(msg)
+        return n_off
+
+    # ------------------------------------------------------------ firmware side
+    def _pump_fw(self) -> None:
+        """Read the firmware's output (queued before its REPLY), queue it for the companion."""
+        t = self.t_s
+        for data in _drain(self.relay_sock):
+            for m in self._fw_parser.parse_buffer(data) or []:
+                name = m.get_type()
+                if name == "BAD_DATA":
+                    continue
+                if name == "TORQUE_REPORT":
+                    self.tr = m
+                elif name == "ATTITUDE_QUATERNION":
+                    self.att_est = sensors.euler_from_quat(m.q1, m.q2, m.q3, m.q4)
+                frame = bytes(m.get_msgbuf())
+                for it in self.faults.packets(t, "tx", [(t, frame, name)]):
+                    self._seq += 1
+                    heapq.heappush(self._tx_heap, (it[0], self._seq, it[1]))
+        _drain(self.reef_sock)  # REEF Control needs none of the streams
+
+    def _release_tx(self) -> None:
+        t = self.t_s + 1e-9
+        silent = self.faults.silent(self.t_s)
+        out = []
+        while self._tx_heap and self._tx_heap[0][0] <= t:
+            _, _, frame = heapq.heappop(self._tx_heap)
+            if silent:
+                self.c["tx_lost_silent"] += 1
+            else:
+                out.append(frame)
+        if out and self.transport.has_peer():
+            self.transport.send_batch(out)
+            self.c["tx_frames"] += len(out)
+
+    def _sensors(self, jig: bool) -> Step:
+        sim = self.sim
+        ph = sim.phys
+        g = sim.vp.gravity_mps2
+        acc = (0.0, 0.0, 0.0) if jig else ph.last_acc_ned
+        gyro = sim._sens_gyro if not jig else tuple(n for n in sim._gyro_noise)
+        v, i = sensors.battery(sum(ph.motor_thrust_n))
+        return Step(
+            time_us=self.fcu_us, accel=sensors.specific_force_body(ph.quat, acc, g), gyro=gyro,
+            baro_pressure=sensors.baro_pressure_pa(ph.pos_ned[2]), mag=sensors.mag_body(ph.quat),
+            battery_voltage=v, battery_current=i, rc=tuple(self.rc),
+            flags=RC_VALID | BARO_VALID | MAG_VALID | BATTERY_VALID)
+
+    def _step(self, jig: bool = False):
+        self.reply = self.sil.sim.step(self._sensors(jig))
+        self._pump_fw()
+        return self.reply
+
+    def _poll(self):
+        self.c["polls"] += 1
+        self.reply = self.sil.sim.poll()
+        self._pump_fw()
+        return self.reply
+
+    def _send_offboard(self) -> None:
+        """REEF Control: the outer loop's target of this tick as OFFBOARD_CONTROL."""
+        ap, sim = self.sim.ap, self.sim
+        roll_d, pitch_d, yaw_d = ap.att_target
+        yaw = sim.phys.euler()[2]  # REEF's yaw from motion capture (truth)
+        e = (yaw_d - yaw + math.pi) % (2 * math.pi) - math.pi
+        yaw_rate = ap.rate_target[2] + YAW_P_PER_S * e
+        throttle = min(1.0, max(0.0, ap.thrust_norm / self.rc_max_thr))
+        self._offboard = (roll_d, pitch_d, yaw_rate, throttle)
+        u = [0.0, 0.0, throttle, roll_d, pitch_d, yaw_rate, 0.0, 0.0, 0.0, 0.0]
+        ignore = 0x3C0  # IGNORE_VALUE6..9: aux channels not commanded
+        msg = self._reef.offboard_control_encode(self.mav.MODE_ROLL_PITCH_YAWRATE_THROTTLE, ignore, u)
+        self.reef_sock.sendto(msg.pack(self._reef), self.sil_mav_addr)
+        self.c["offboard_sent"] += 1
+
+    def _apply_motors(self) -> None:
+        m = self.reply.motors
+        self.sim.external_motor_cmd = tuple(m[j] for j in FW_TO_SIM)
+        self.sim._cmd_dirty = True
+
+    # ------------------------------------------------------------ jig (before t = 0)
+    def _errors(self, code: int) -> str:
+        return "+".join(n for b, n in ERR_NAMES.items() if code & b) or hex(code)
+
+    def _preflight(self) -> None:
+        """Boot, calibrate, arm, offboard, throttle up: all in the jig, physics frozen."""
+        hb = self._reef.heartbeat_encode(6, 8, 0, 0, 0)
+        for s in (self.relay_sock, self.reef_sock):  # both become SIL peers
+            s.sendto(hb.pack(self._reef), self.sil_mav_addr)
+        self._step(jig=True)
+        self.reef_sock.sendto(self._reef.rosflight_cmd_encode(self.mav.ROSFLIGHT_CMD_ACCEL_CALIBRATION)
+                              .pack(self._reef), self.sil_mav_addr)
+        n = 0
+        # 1000 samples of calibration; FILT_INIT_T (3 s) of estimator start-up.
+        while n < 1400 or (self.reply.error_codes & ~0x00):
+            self.fcu_epoch_us += IMU_US
+            self._step(jig=True)
+            n += 1
+            self._release_tx()
+            if n > 4000:
+                raise BackendError(f"firmware not ready in the jig: {self._errors(self.reply.error_codes)}")
+        self.rc[4] = 2000  # arm switch
+        while not self.reply.armed:
+            self.fcu_epoch_us += IMU_US
+            self._step(jig=True)
+            n += 1
+            if n > 6000:
+                raise BackendError(f"firmware did not arm: {self._errors(self.reply.error_codes)}")
+        self._send_offboard()
+        self.rc[2] = 2000  # throttle stick up: offboard throttle is the minimum (TAKE_MIN_THR)
+        # until the offboard throttle reaches the motors (RC frames come at 50 Hz)
+        for _ in range(100):
+            self.fcu_epoch_us += IMU_US
+            self._send_offboard()
+            self._step(jig=True)
+            if min(self.reply.motors) > 0.2:
+                break
+        else:
+            raise BackendError(f"offboard throttle not applied in the jig: motors {self.reply.motors}")
+        self.fcu_epoch_us += IMU_US
+        self.log(f"sim_link: rosflight armed in the jig after {n * IMU_US / 1e6:.2f} s FCU time; release at "
+                 f"fcu {self.fcu_epoch_us} us, motors {[round(x, 3) for x in self.reply.motors]}")
+
+    # ------------------------------------------------------------ loop
+    def _wakeup(self, why: str) -> None:
+        w = self._wake
+        if w is not None and not w.done():
+            w.set_result(why)
+
+    async def _wait(self, delay_s: float) -> str:
+        loop = asyncio.get_running_loop()
+        self._wake = loop.create_future()
+        h = loop.call_later(max(0.0, delay_s), self._wakeup, "time")
+        try:
+            return await self._wake
+        finally:
+            h.cancel()
+            self._wake = None
+
+    def request_stop(self) -> None:
+        self._stop = True
+        self.stopped_by = "signal"
+        self._wakeup("stop")
+
+    async def start(self) -> str:
+        await self.transport.open()
+        self.sil = SilProcess(self.params)
+        self.sil_mav_addr = ("127.0.0.1", self.sil.ports["mavlink"])
+        self.relay_sock, self.reef_sock = _udp(), _udp()
+        if self.opts.truth_path:
+            from sim_link.truth import TruthWriter
+
+            self._truth = TruthWriter(self.opts.truth_path)
+        if self.opts.rx_log_path:
+            self._rxlog_f = open(self.opts.rx_log_path, "w", newline="", buffering=1)
+            self._rxlog = csv.writer(self._rxlog_f)
+            self._rxlog.writerow(RX_LOG_COLUMNS)
+        return self.transport.endpoint
+
+    def _log_offsets(self, before) -> None:
+        if not self._pending_log:
+            return
+        gained = self.reply.accepted - before
+        for k, m in enumerate(self._pending_log):
+            ok = k < gained
+            if ok:
+                self.last_offset = (float(m.roll), float(m.pitch))
+                self.last_offset_usec = int(m.time_usec)
+            if self._rxlog is not None:
+                self._rxlog.writerow((f"{time.time():.6f}", f"{self.t_s:.6f}", self.fcu_us, m.time_usec,
+                                      repr(float(m.roll)), repr(float(m.pitch)), "", m.get_srcSystem(),
+                                      m.get_srcComponent(), m.target_system, m.target_component, int(ok),
+                                      "" if ok else "fcu_rejected"))
+        self._pending_log.clear()
+
+    def _truth_row(self) -> None:
+        tr, r = self.tr, self.reply
+        roll_t, pitch_t, _, thr = self._offboard
+        err_r, err_p = roll_t - self.sim.phys.euler()[0], pitch_t - self.sim.phys.euler()[1]
+        self._err2 += err_r * err_r + err_p * err_p
+        if self._truth is None:
+            return
+        row = dict(self.sim.truth())
+        tot = (tr.roll, tr.pitch, tr.yaw) if tr is not None else (0.0, 0.0, 0.0)
+        off = (r.offset_roll, r.offset_pitch)
+        row.update(
+            roll_est=self.att_est[0], pitch_est=self.att_est[1], yaw_est=self.att_est[2],
+            roll_target=roll_t, pitch_target=pitch_t, yaw_target=self.sim.ap.att_target[2],
+            thrust_target=thr * self.rc_max_thr,
+            tau_pid_roll=tot[0] - off[0], tau_pid_pitch=tot[1] - off[1], tau_pid_yaw=tot[2],
+            tau_total_roll=tot[0], tau_total_pitch=tot[1], tau_total_yaw=tot[2],
+            offset_rx_roll=self.last_offset[0], offset_rx_pitch=self.last_offset[1],
+            offset_rx_age_s=min(1e9, (self.fcu_us - self.last_offset_usec) / 1e6) if self.last_offset_usec >= 0 else 1e9,
+            offset_applied_roll=off[0], offset_applied_pitch=off[1],
+            offsets_received=r.accepted, armed=int(r.armed),
+        )
+        row.update(
+            fcu_time_usec=self.fcu_us, offset_rx_count=r.accepted, offset_rx_time_usec=self.last_offset_usec,
+            faults_active=self.faults.active_mask(self.t_s), lockstep_timeouts=self.c["lockstep_timeouts"],
+            fw_timed_out=r.timed_out, fw_clamped=r.clamped, fw_failsafe=int(r.failsafe),
+        )
+        self._truth.write(row)
+
+    async def _wait_first_peer(self) -> None:
+        while not self._peer_heard and not self._stop:
+            if self.transport.has_peer():
+                self.transport.send_batch([self._enc.heartbeat_encode(2, 12, 0, 0, 3).pack(self._enc)])
+            await self._wait(1.0)
+
+    async def run(self) -> dict:
+        opts = self.opts
+        loop = asyncio.get_running_loop()
+        if opts.lockstep:
+            await self._wait_first_peer()
+        try:
+            self._preflight()
+            wall0 = time.monotonic()
+            t0_wall = loop.time()
+            timeout_s = opts.lockstep_timeout_ms / 1000.0
+            speed = max(1e-6, opts.speed)
+            end_us = math.inf if math.isinf(self.duration_s) else int(round(self.duration_s * 1e6))
+            next_progress = opts.progress_every_s
+            while not self._stop and self.t_us < end_us:
+                tick_usec = self.fcu_us
+                before = self.reply.accepted
+                self._release_rx()  # frames due before this control step
+                self._step()  # control step at t_k on the sensors of t_k
+                self._release_tx()
+                if opts.lockstep and self._peer_heard:
+                    if self.reply.last_offset_time_usec != tick_usec:
+                        self.c["lockstep_waits"] += 1
+                        self._awaited = tick_usec
+                        # it may already be here (a fast companion): _on_data runs only in the loop
+                        why = await self._wait(timeout_s) if self._awaited is not None else "answer"
+                        if why == "time":
+                            self.c["lockstep_timeouts"] += 1
+                        self._awaited = None
+                        if self._release_rx():
+                            for _ in range(3):
+                                if self._poll().last_offset_time_usec == tick_usec:
+                                    break
+                                await asyncio.sleep(0)
+                            self._release_tx()
+                elif not opts.lockstep:
+                    deadline = t0_wall + (self.t_us + IMU_US) / 1e6 / speed
+                    now = loop.time()
+                    if deadline - now < -0.5:
+                        self.c["overruns"] += 1
+                        t0_wall = now - (self.t_us + IMU_US) / 1e6 / speed
+                    elif deadline > now:
+                        await self._wait(deadline - now)
+                    else:
+                        self.c["overruns"] += 1
+                        await asyncio.sleep(0)  # let the transport deliver
+                self._log_offsets(before)
+                self._truth_row()
+                self._apply_motors()
+                self.sim.advance(self.sim.tick_s)
+                self.t_us += IMU_US
+                self.c["ticks"] += 1
+                self._send_offboard()
+                if self.t_s + 1e-9 >= next_progress:
+                    next_progress += opts.progress_every_s
+                    r = self.reply
+                    self.log(f"sim_link: t={self.t_s:.1f}s wall={time.monotonic() - wall0:.1f}s "
+                             f"offsets_rx={self.c['offsets_rx']} fw_accepted={r.accepted} "
+                             f"lockstep_timeouts={self.c['lockstep_timeouts']}")
+            wall = time.monotonic() - wall0
+        finally:
+            self.close()
+        return self.summary(wall)
+
+    def summary(self, wall_s: float) -> dict:
+        r = self.reply
+        ticks = self.c["ticks"]
+        return {
+            "scenario": self.scn.name, "autopilot": "rosflight", "endpoint": self.transport.endpoint,
+            "lockstep": self.opts.lockstep, "seed": self.opts.seed, "ticks": ticks,
+            "sim_s": round(self.t_s, 6), "wall_s": round(wall_s, 3),
+            "speed_x": round(self.t_s / wall_s, 3) if wall_s > 0 else None,
+            "offsets_rx": self.c["offsets_rx"], "offsets_forwarded": self.c["offsets_forwarded"],
+            "offsets_accepted": r.accepted if r else 0,
+            "fw_accepted": r.accepted if r else 0, "fw_clamped": r.clamped if r else 0,
+            "fw_timed_out": r.timed_out if r else 0, "fw_rejected": r.rejected if r else 0,
+            "fw_armed": bool(r.armed) if r else False, "fw_failsafe": bool(r.failsafe) if r else False,
+            "fw_error_codes": r.error_codes if r else None, "fcu_epoch_us": self.fcu_epoch_us,
+            "lockstep_waits": self.c["lockstep_waits"], "lockstep_timeouts": self.c["lockstep_timeouts"],
+            "att_rms_deg": round(math.degrees(math.sqrt(self._err2 / ticks)), 4) if ticks else None,
+            "tx_frames": self.c["tx_frames"], "tx_lost_silent": self.c["tx_lost_silent"],
+            "rx_messages": self.c["rx_messages"], "rx_bad_frames": self.c["rx_bad_frames"],
+            "rx_lost_silent": self.c["rx_lost_silent"], "peer_heartbeats": self.c["peer_heartbeats"],
+            "offboard_sent": self.c["offboard_sent"], "polls": self.c["polls"], "overruns": self.c["overruns"],
+            "transport": dict(self.transport.stats), "fw_params": dict(self.params),
+            "faults": [f.describe() for f in self.faults.faults], "stopped_by": self.stopped_by,
+        }
+
+    def close(self) -> None:
+        self.transport.close()
+        if self.sil is not None:
+            self.sil.stop()
+            self.sil = None
+        for s in (self.relay_sock, self.reef_sock):
+            if s is not None:
+                s.close()
+        self.relay_sock = self.reef_sock = None
+        if self._truth is not None:
+            self._truth.close()
+            self._truth = None
+        if self._rxlog_f is not None:
+            self._rxlog_f.close()
+            self._rxlog_f = self._rxlog = None
+
+
+def make_sim(scn, seed=None):
+    """A Sim whose tick is the firmware's IMU period (400 Hz control, 2 kHz physics)."""
+    from sim_link.core import Sim
+
+    scn = dataclasses.replace(scn, control_rate_hz=1e6 / IMU_US, physics_rate_hz=PHYSICS_HZ)
+    return Sim(scn, seed=seed)
+
+
+SUPPORTED_FAULTS = ("link_drop", "packet_loss", "latency", "duplicate", "reorder", "corrupt")
+
+
+def check_faults(faults) -> None:
+    """The relay applies packet-level faults only (message-level ones need sim_link's own encoder)."""
+    bad = [f.TYPE for f in faults.faults if f.TYPE not in SUPPORTED_FAULTS]
+    if bad:
+        raise ValueError(f"faults {bad} are not supported by the rosflight backend (supported: {SUPPORTED_FAULTS})")
