@@ -123,6 +123,9 @@ SCHEMA: tuple[Key, ...] = (
     K("link", "endpoint", str, "udpout:127.0.0.1:14560", "",
       "How to reach the autopilot: udpin:HOST:PORT, udpout:HOST:PORT or serial:DEVICE:BAUD.",
       check=_check_endpoint),
+    K("link", "dialect", str, "common", "",
+      "MAVLink dialect of the autopilot: common (MAVLink 2: PX4-style, sim_link) or rosflight (MAVLink 1, "
+      "ROSflight with the offset contract; set target_component = 250).", choices=("common", "rosflight")),
     K("link", "target_system", int, 1, "", "MAVLink system id of the autopilot (the only one listened to).", 1, 255),
     K("link", "target_component", int, 1, "", "MAVLink component id of the autopilot (the only one listened to).", 1, 255),
     K("link", "source_system", int, 1, "", "dnacd's own MAVLink system id (normally the vehicle's).", 1, 255),

@@ -58,10 +58,11 @@ class DaemonCore:
     cfg: a validated dnacd.config.Config (streams, controller, watchdog,
     trainer); controller: built by name (dnacd.control contract); observer:
     see the module docstring; wall: the wall clock [unix s], only for the cut
-    log's timestamps.
+    log's timestamps; request_streams: False when the autopilot's streams
+    cannot be requested (their rates are its own).
     """
 
-    def __init__(self, cfg, controller, *, observer=None, wall=time.time) -> None:
+    def __init__(self, cfg, controller, *, observer=None, wall=time.time, request_streams: bool = True) -> None:
         self.controller = controller
         self.observer = observer
         self._wall = wall
@@ -70,12 +71,12 @@ class DaemonCore:
         self.authority_limit = float(cfg.controller.authority)
         self._zero_n = cfg.watchdog.zero_offsets
         s = cfg.streams
-        self.period_ms = {ATTITUDE: _period_ms(s.attitude_hz), ATTITUDE_TARGET: _period_ms(s.attitude_target_hz),
-                          TORQUE: _period_ms(s.actuator_control_target_hz)}
+        self.period_ms = self.stream_periods_ms(cfg)
         self._control_period_s = 1.0 / s.attitude_hz if s.attitude_hz > 0 else 0.004
-        self.requests = StreamRequests({ATTITUDE: s.attitude_hz, ATTITUDE_TARGET: s.attitude_target_hz,
-                                        TORQUE: s.actuator_control_target_hz,
-                                        LOCAL_POSITION: s.local_position_ned_hz}, s.request_retry_s)
+        # request_streams False: the autopilot's streams are fixed (ROSflight), nothing to ask for.
+        rates = {ATTITUDE: s.attitude_hz, ATTITUDE_TARGET: s.attitude_target_hz,
+                 TORQUE: s.actuator_control_target_hz, LOCAL_POSITION: s.local_position_ned_hz}
+        self.requests = StreamRequests(rates if request_streams else {}, s.request_retry_s)
         self._dispatch = {Attitude: self._on_attitude, AttitudeTarget: self._on_target, Torque: self._on_torque,
                           Heartbeat: self._on_heartbeat, StreamAck: self._on_stream_ack,
                           LocalPosition: self._on_position}
@@ -111,6 +112,13 @@ class DaemonCore:
         self._train_busy = False
         # Last cuts: reason, FCU time, detection and first-zero wall times [unix s].
         self.cut_log: list[dict] = []
+
+    @staticmethod
+    def stream_periods_ms(cfg) -> dict[str, float]:
+        """Expected period [ms] of each timed stream (0 = not requested), from [streams]."""
+        s = cfg.streams
+        return {ATTITUDE: _period_ms(s.attitude_hz), ATTITUDE_TARGET: _period_ms(s.attitude_target_hz),
+                TORQUE: _period_ms(s.actuator_control_target_hz)}
 
     def attach_observer(self, observer) -> None:
         """Start (or, with None, stop) handing telemetry to ``observer``."""
@@ -222,7 +230,7 @@ class DaemonCore:
             return _NONE
         vs = self.vstate
         wd = self.wd
-        r = vs.on_attitude(m.t_boot_ms, m.roll, m.pitch, m.yaw, m.p, m.q, m.r)
+        r = vs.on_attitude(m.t_boot_ms, m.roll, m.pitch, m.yaw, m.p, m.q, m.r, t_us=m.t_us)
         if r is OUT_OF_ORDER:
             return _NONE
         out: list = []
@@ -231,7 +239,7 @@ class DaemonCore:
             wd.bad_input()
             # The zero that cuts answers this sample: stamped with its own time, as
             # every reply is (a lockstep vehicle matches replies by time_usec).
-            self._decide(now_s, out, t_us=int(m.t_boot_ms) * 1000)
+            self._decide(now_s, out, t_us=m.t_us)
             return out
         t_us = vs.t_us
         wd.attitude(now_s, t_us)  # before reboot(): it clears the one-shot causes

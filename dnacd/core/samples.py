@@ -19,12 +19,15 @@ STREAMS = (ATTITUDE, ATTITUDE_TARGET, TORQUE, LOCAL_POSITION)
 
 # -- samples: vehicle -> core ------------------------------------------------------------
 class Attitude:
-    """Attitude at FCU time t_boot_ms [ms]: Euler angles [rad], body rates p, q, r [rad/s]."""
+    """Attitude at FCU time t_boot_ms [ms]: Euler angles [rad], body rates p, q, r
+    [rad/s]. t_us [us]: the sample's exact FCU time where the dialect has one
+    (the offset answering it echoes it), else t_boot_ms * 1000."""
 
-    __slots__ = ("t_boot_ms", "roll", "pitch", "yaw", "p", "q", "r")
+    __slots__ = ("t_boot_ms", "t_us", "roll", "pitch", "yaw", "p", "q", "r")
 
-    def __init__(self, t_boot_ms, roll, pitch, yaw, p, q, r) -> None:
+    def __init__(self, t_boot_ms, roll, pitch, yaw, p, q, r, t_us=None) -> None:
         self.t_boot_ms = t_boot_ms
+        self.t_us = int(t_boot_ms) * 1000 if t_us is None else t_us
         self.roll = roll
         self.pitch = pitch
         self.yaw = yaw

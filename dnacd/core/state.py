@@ -134,15 +134,17 @@ class VehicleState:
 
     # -- ATTITUDE ----------------------------------------------------------------
     def on_attitude(self, time_boot_ms: int, roll: float, pitch: float, yaw: float,
-                    p: float, q: float, r: float) -> str:
-        """Take an ATTITUDE sample. Returns OK, REBOOT (clock restarted: the
-        sample is taken and the other streams' times are forgotten),
+                    p: float, q: float, r: float, *, t_us: int | None = None) -> str:
+        """Take an ATTITUDE sample (t_us [us]: its exact FCU time if the dialect
+        has one, else time_boot_ms * 1000). Returns OK, REBOOT (clock restarted:
+        the sample is taken and the other streams' times are forgotten),
         OUT_OF_ORDER (dropped) or INVALID (non-finite or out of range; dropped)."""
         if not _finite(roll, pitch, yaw, p, q, r) or abs(roll) > MAX_ROLL_RAD \
                 or abs(pitch) > MAX_PITCH_RAD or max(abs(p), abs(q), abs(r)) > MAX_RATE_RADPS:
             self.invalid_attitude += 1
             return INVALID
-        t_us = int(time_boot_ms) * 1000
+        if t_us is None:
+            t_us = int(time_boot_ms) * 1000
         result = OK
         last = self.t_us
         if last is not None and t_us <= last:

@@ -1,4 +1,4 @@
-"""pymavlink's generated MAVLink 2 parser and encoder, without mavutil.
+"""pymavlink's generated MAVLink parser and encoder, without mavutil.
 
 :class:`Codec` turns received bytes into the messages of the one configured
 autopilot and messages into bytes. It never blocks and never raises on bad
@@ -42,22 +42,27 @@ class Codec:
     datagram: True for UDP, where every datagram holds whole frames: bytes left
     over from one datagram (a truncated or hostile frame start) are dropped
     instead of swallowing the next datagram's frames. False for serial, a
-    byte stream in which frames do span reads.
+    byte stream in which frames do span reads. dialect: the pymavlink module
+    (dnacd.link.dialects.load; default MAVLink 2 common); a MAVLink 1 dialect
+    cannot sign.
     """
 
     def __init__(self, *, source_system: int, source_component: int, target_system: int,
                  target_component: int, stats: LinkStats | None = None,
                  signing_key: bytes | None = None, signing_link_id: int = 0,
-                 signing_required: bool = False, datagram: bool = False) -> None:
+                 signing_required: bool = False, datagram: bool = False, dialect=mavlink2) -> None:
         self.datagram = datagram
+        self.dialect = dialect
         self._sink = FrameSink()
-        self.mav = mavlink2.MAVLink(self._sink, srcSystem=source_system, srcComponent=source_component)
+        self.mav = dialect.MAVLink(self._sink, srcSystem=source_system, srcComponent=source_component)
         self.mav.robust_parsing = True  # bad bytes become BAD_DATA messages, never exceptions
         self.target_system = target_system
         self.target_component = target_component
         self.stats = stats or LinkStats()
         self.signing = signing_key is not None
         if signing_key is not None:
+            if dialect.WIRE_PROTOCOL_VERSION == "1.0":
+                raise ValueError("MAVLink 1 cannot sign: the link's dialect is MAVLink 1, remove the signing key")
             setup_signing(self.mav, signing_key, signing_link_id, signing_required)
 
     def decode(self, data: bytes) -> list:
@@ -100,7 +105,7 @@ class Codec:
     def _reset(self) -> None:
         self.mav.buf = bytearray()
         self.mav.buf_index = 0
-        self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        self.mav.expected_length = self.dialect.HEADER_LEN_V1 + 2
 
     def encode(self, msg) -> bytes:
         """Pack a message (signed if signing is on) and return its bytes."""

@@ -27,13 +27,17 @@ _STATUSTEXT_MAX = 50  # STATUSTEXT.text [bytes]
 
 
 class CommonMessages:
-    """Translator of one link in the common dialect.
+    """Translator of one link in the common dialect (streams requested with
+    SET_MESSAGE_INTERVAL: not fixed_streams).
 
     codec: the link's framing (parsing, signing, sender filtering);
     periods_ms: stream name -> expected period [ms] (0 = not requested), for
     the drop counts; target_system/target_component/group_mlx: where offsets
     go, per the offset contract.
     """
+
+    fixed_streams = False
+    fcu_offsets = None  # no firmware-side offset counters in this dialect
 
     def __init__(self, codec: Codec, *, periods_ms: dict[str, float], target_system: int,
                  target_component: int, group_mlx: int = 0) -> None:

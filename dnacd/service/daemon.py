@@ -25,7 +25,9 @@ from dnacd.config import Config, ConfigError
 from dnacd.core.core import DaemonCore
 from dnacd.link.codec import Codec
 from dnacd.link.endpoint import parse_endpoint
+from dnacd.link import dialects
 from dnacd.link.messages import CommonMessages
+from dnacd.link.rosflight import RosflightMessages
 from dnacd.link.stats import LinkStats
 from dnacd.service.pipeline import Pipeline
 
@@ -51,15 +53,21 @@ def build_controller(cfg: Config):
         raise ConfigError(f"[controller.{c.name}]: {e}") from None
 
 
-def build_messages(cfg: Config, stats: LinkStats, *, datagram: bool, periods_ms: dict) -> CommonMessages:
-    """The link's codec and translator from the [link] section."""
+def build_messages(cfg: Config, stats: LinkStats, *, datagram: bool, periods_ms: dict):
+    """The link's codec and translator from the [link] section (its dialect).
+    Raises ConfigError when the dialect is unavailable or cannot do what is asked."""
     c = cfg.link
-    codec = Codec(source_system=c.source_system, source_component=c.source_component,
-                  target_system=c.target_system, target_component=c.target_component,
-                  stats=stats, signing_key=cfg.signing_key, signing_link_id=c.signing_link_id,
-                  signing_required=c.signing_required, datagram=datagram)
-    return CommonMessages(codec, periods_ms=periods_ms, target_system=c.target_system,
-                          target_component=c.target_component, group_mlx=c.group_mlx)
+    try:
+        dialect = dialects.load(c.dialect)
+        codec = Codec(source_system=c.source_system, source_component=c.source_component,
+                      target_system=c.target_system, target_component=c.target_component,
+                      stats=stats, signing_key=cfg.signing_key, signing_link_id=c.signing_link_id,
+                      signing_required=c.signing_required, datagram=datagram, dialect=dialect)
+    except (dialects.DialectError, ValueError) as e:
+        raise ConfigError(f"[link] dialect = {c.dialect!r}: {e}") from None
+    cls = RosflightMessages if c.dialect == "rosflight" else CommonMessages
+    return cls(codec, periods_ms=periods_ms, target_system=c.target_system,
+               target_component=c.target_component, group_mlx=c.group_mlx)
 
 
 class Daemon:
@@ -132,10 +140,14 @@ class Daemon:
                 "connected": self._connected(now),
                 "signing": bool(self.messages and self.messages.codec.signing),
                 "signing_required": bool(self.cfg.link.signing_required),
-                "streams_accepted": sorted(CommonMessages.stream_message(m)
+                "dialect": self.cfg.link.dialect,
+                "streams_accepted": sorted(self.messages.stream_message(m)
                                            for m in (core.requests.accepted if core else ()))}
         link.update(self.stats.as_dict())
         link["reconnects"] = self.reconnects
+        fcu = self.messages.fcu_offsets if self.messages is not None else None
+        if fcu is not None:  # the firmware's own offset counters (rosflight)
+            link["fcu_offsets"] = dict(fcu)
         doc = {"state": self.phase, "uptime_s": round(now - self._started_mono, 3)}
         if core is not None:
             doc.update(core.status(now))
@@ -169,7 +181,11 @@ class Daemon:
         take seconds to import torch); run() calls it if nobody did. Raises
         ConfigError for a bad [controller.<name>] table. Nothing is sent before run()."""
         if self.core is None:
-            self.core = DaemonCore(self.cfg, build_controller(self.cfg))
+            # The link's translator first: a dialect that is not there fails before a trainer starts.
+            self.messages = build_messages(self.cfg, self.stats, datagram=self.endpoint.kind != "serial",
+                                           periods_ms=DaemonCore.stream_periods_ms(self.cfg))
+            self.core = DaemonCore(self.cfg, build_controller(self.cfg),
+                                   request_streams=not self.messages.fixed_streams)
 
     def close_controller(self) -> None:
         """Close the controller (its trainer worker); for a daemon that never ran."""
@@ -190,8 +206,6 @@ class Daemon:
     # -- start/stop ------------------------------------------------------------------
     async def _open_link(self) -> None:
         c = self.cfg.link
-        self.messages = build_messages(self.cfg, self.stats, datagram=self.endpoint.kind != "serial",
-                                       periods_ms=self.core.period_ms)
         # The transport is made below with the pipeline's on_data as its callback.
         self.pipeline = Pipeline(self.messages, self.core, self._transport_send, self._kick)
         if self.endpoint.kind == "serial":

@@ -80,7 +80,9 @@ python3 -c 'import pymavlink' 2>/dev/null || {
 t0=$(date +%s.%N)
 upstream_hash=$(cd "$SRC" && find . -path ./build -prune -o -path ./.git -prune -o -path ./lib/eigen -prune -o -type f -print \
     | LC_ALL=C sort | xargs -d '\n' sha256sum | sha256sum | cut -c1-16)
-project_hash=$(cd "$HERE" && { find rosflight_dnac.xml build.sh patch hooks test sil -type f -print | LC_ALL=C sort | xargs -d '\n' sha256sum;
+DIALECT_XML="$ROOT/dnacd/link/rosflight_dnac.xml"  # the offset contract's dialect, owned by the companion side
+project_hash=$(cd "$HERE" && { find build.sh patch hooks test sil -type f -print | LC_ALL=C sort | xargs -d '\n' sha256sum;
+    sha256sum < "$DIALECT_XML";
     g++ --version | head -1; cmake --version | head -1;
     python3 -c 'import importlib.metadata as m; print(m.version("pymavlink"))'; } | sha256sum | cut -c1-16)
 KEY="${upstream_hash}-${project_hash}"
@@ -107,7 +109,7 @@ else
     patch -d "$S" -p1 --batch --forward --quiet < "$HERE/patch/dnac_offset.patch"
 
     # MAVLink C headers generated from the dialect (upstream's v1.0 headers replaced)
-    cp "$HERE/rosflight_dnac.xml" "$S/comms/mavlink/"
+    cp "$DIALECT_XML" "$S/comms/mavlink/"
     rm -rf "$S/comms/mavlink/v1.0"
     python3 -m pymavlink.tools.mavgen --lang=C --wire-protocol=1.0 \
         --output="$S/comms/mavlink/v1.0" "$S/comms/mavlink/rosflight_dnac.xml" >"$WORK/mavgen.log"

@@ -13,7 +13,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 PROJECT_ROOT = HERE.parent.parent
 BUILD_SCRIPT = HERE / "build.sh"
-DIALECT_XML = HERE / "rosflight_dnac.xml"
+# The offset contract's dialect is the companion's (dnacd's) interface; the firmware build reads it there.
+DIALECT_XML = PROJECT_ROOT / "dnacd" / "link" / "rosflight_dnac.xml"
 
 
 def build_root() -> Path:

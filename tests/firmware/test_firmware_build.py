@@ -3,7 +3,7 @@
 Builds (cached) upstream ROSflight with the project's offset contract, runs
 upstream's gtests plus the project's, then flies rosflight_sil in lockstep on
 level, stationary IMU data and checks the contract over its MAVLink UDP port
-with a pymavlink dialect generated from sim_link/rosflight/rosflight_dnac.xml.
+with a pymavlink dialect generated from dnacd/link/rosflight_dnac.xml.
 Skips (with build.sh's reason) only when no ROSflight source is present.
 """
 from __future__ import annotations

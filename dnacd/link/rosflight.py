@@ -1,0 +1,138 @@
+"""ROSflight's MAVLink 1 frames <-> the core's samples and commands.
+
+The ROSflight firmware with the offset contract (dnacd/link/rosflight_dnac.xml;
+the firmware side is sim_link/rosflight/) sends, for every IMU sample it
+controls on, ATTITUDE_QUATERNION then ATTITUDE_TARGET_REPORT and
+TORQUE_REPORT of that same sample; OFFSET_STATUS and ROSFLIGHT_STATUS at
+10 Hz; HEARTBEAT at 1 Hz. Mapped onto the core:
+
+- ATTITUDE_QUATERNION: held; the Attitude sample (Euler angles from the
+  quaternion, body rates) is emitted when the TORQUE_REPORT of the same
+  sample arrives, stamped with its time_usec [us]: ATTITUDE_QUATERNION
+  carries whole milliseconds only, and the offset must echo the exact
+  sample time the firmware matches it by. Torque comes first, so the step
+  uses the torque of its own sample.
+- ATTITUDE_TARGET_REPORT in ANGLES mode: the AttitudeTarget (roll, pitch
+  [rad]; its rates are derived by the state, ROSflight sends none). In RATES
+  or PASS_THROUGH mode there is no attitude target to track: dropped and
+  counted, so the watchdog's stale-target rule cuts.
+- HEARTBEAT: ROSflight's carries no armed flag; the armed state is
+  ROSFLIGHT_STATUS.armed (last seen).
+- OFFSET_STATUS: the firmware's own counters, kept for status (``fcu_offsets``).
+
+Out: TORQUE_OFFSET (the offset), HEARTBEAT, STATUSTEXT. ROSflight's streams
+run at its IMU rate and cannot be requested (``fixed_streams``).
+"""
+
+from __future__ import annotations
+
+from dnacd.core.samples import Attitude, AttitudeTarget, Beat, Heartbeat, Offset, StatusText, Torque
+from dnacd.core.state import euler_to_quat, quat_to_euler
+from dnacd.link.codec import Codec
+
+_STATUSTEXT_MAX = 50  # STATUSTEXT.text [bytes]
+_MODE_ANGLES = 2  # DNAC_TARGET_MODE_ANGLES
+_IGNORE_BODY_RATES = 0b111  # ATTITUDE_TARGET type_mask: body rates absent (derived instead)
+_MAV_TYPE_ONBOARD_CONTROLLER = 18
+_MAV_AUTOPILOT_INVALID = 8
+_MAV_STATE = {True: 4, False: 3}  # ACTIVE, STANDBY
+
+
+class RosflightMessages:
+    """Translator of one link in the rosflight dialect (codec built with
+    dnacd.link.dialects.load("rosflight")). periods_ms: stream name ->
+    expected period [ms], for the drop counts."""
+
+    fixed_streams = True  # the firmware streams at its IMU rate; nothing to request
+
+    def __init__(self, codec: Codec, *, periods_ms: dict[str, float], target_system: int,
+                 target_component: int, group_mlx: int = 0) -> None:
+        d = codec.dialect
+        self.codec = codec
+        self.stats = codec.stats
+        self.d = d
+        self.target_system = target_system
+        self.target_component = target_component
+        self._period_att = periods_ms.get("attitude", 0.0)
+        self._period_target = periods_ms.get("attitude_target", 0.0)
+        self._period_torque = periods_ms.get("torque", 0.0)
+        self._att = None  # the held ATTITUDE_QUATERNION
+        self.armed = False
+        self.fcu_offsets: dict = {}
+        self.targets_not_angles = 0
+        self._decoders = {
+            d.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: self._attitude,
+            d.MAVLINK_MSG_ID_ATTITUDE_TARGET_REPORT: self._target,
+            d.MAVLINK_MSG_ID_TORQUE_REPORT: self._torque,
+            d.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
+            d.MAVLINK_MSG_ID_ROSFLIGHT_STATUS: self._status,
+            d.MAVLINK_MSG_ID_OFFSET_STATUS: self._offset_status,
+        }
+        self._encoders = {Offset: self._offset, Beat: self._beat, StatusText: self._statustext}
+
+    @staticmethod
+    def stream_message(stream: str) -> str:
+        return {"attitude": "ATTITUDE_QUATERNION", "attitude_target": "ATTITUDE_TARGET_REPORT",
+                "torque": "TORQUE_REPORT"}.get(stream, stream)
+
+    def decode(self, data: bytes) -> list:
+        """Received bytes -> the samples they carry, in order (never raises)."""
+        out: list = []
+        stats = self.stats
+        for m in self.codec.decode(data):
+            s = stats.msg(m.get_type())
+            s.count += 1
+            f = self._decoders.get(m.get_msgId())
+            if f is not None:
+                f(m, s, out)
+        return out
+
+    def encode(self, cmd) -> bytes:
+        """A command -> the frame's bytes (the core sends no StreamRequest: fixed_streams)."""
+        return self.codec.encode(self._encoders[type(cmd)](cmd))
+
+    # -- in ---------------------------------------------------------------------------------
+    def _attitude(self, m, s, out) -> None:
+        s.timed(m.time_boot_ms, self._period_att)
+        self._att = m
+
+    def _torque(self, m, s, out) -> None:
+        s.timed(m.time_usec // 1000, self._period_torque)
+        out.append(Torque(m.time_usec, 0, [m.roll, m.pitch, m.yaw, m.thrust]))
+        a = self._att
+        if a is None or a.time_boot_ms != m.time_usec // 1000:
+            return  # no attitude of this sample (lost or reordered): no step
+        self._att = None
+        roll, pitch, yaw = quat_to_euler(a.q1, a.q2, a.q3, a.q4)
+        out.append(Attitude(a.time_boot_ms, roll, pitch, yaw, a.rollspeed, a.pitchspeed, a.yawspeed,
+                            t_us=m.time_usec))
+
+    def _target(self, m, s, out) -> None:
+        s.timed(m.time_boot_ms, self._period_target)
+        if m.mode != _MODE_ANGLES:
+            self.targets_not_angles += 1
+            return
+        out.append(AttitudeTarget(m.time_boot_ms, euler_to_quat(m.roll, m.pitch, 0.0), 0.0, 0.0, m.yaw_rate,
+                                  _IGNORE_BODY_RATES))
+
+    def _heartbeat(self, m, s, out) -> None:
+        out.append(Heartbeat(self.armed))
+
+    def _status(self, m, s, out) -> None:
+        self.armed = bool(m.armed)
+
+    def _offset_status(self, m, s, out) -> None:
+        self.fcu_offsets = {"accepted": m.accepted, "clamped": m.clamped, "timed_out": m.timed_out,
+                            "rejected": m.rejected, "active": bool(m.active), "last_time_usec": m.last_time_usec}
+
+    # -- out --------------------------------------------------------------------------------
+    def _offset(self, c: Offset):
+        return self.d.MAVLink_torque_offset_message(c.t_us, self.target_system, self.target_component,
+                                                    c.roll, c.pitch)
+
+    def _beat(self, c: Beat):
+        return self.d.MAVLink_heartbeat_message(_MAV_TYPE_ONBOARD_CONTROLLER, _MAV_AUTOPILOT_INVALID, 0, 0,
+                                                _MAV_STATE[bool(c.active)], 3)
+
+    def _statustext(self, c: StatusText):
+        return self.d.MAVLink_statustext_message(4, c.text.encode("ascii", "replace")[:_STATUSTEXT_MAX])

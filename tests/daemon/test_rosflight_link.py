@@ -1,0 +1,110 @@
+"""The rosflight dialect through the daemon's real receive path (Pipeline):
+ROSflight's frames in, TORQUE_OFFSET out, built with the dialect generated
+from dnacd/link/rosflight_dnac.xml (the same XML as the firmware's headers)."""
+
+import math
+import time
+
+import pytest
+
+from dnacd.config import load_config
+from dnacd.core.core import DaemonCore
+from dnacd.core.state import euler_to_quat
+from dnacd.link import dialects
+from dnacd.link.stats import LinkStats
+from dnacd.service.daemon import build_controller, build_messages
+from dnacd.service.pipeline import Pipeline
+
+try:
+    R = dialects.load("rosflight")
+except dialects.DialectError as e:  # a user's machine without ROSflight's XML: the set-up said why
+    pytest.skip(str(e), allow_module_level=True)
+
+FCU = (1, 250)  # ROSflight's system and component ids
+
+
+class Firmware:
+    """Encodes what the patched firmware sends for one control step."""
+
+    def __init__(self) -> None:
+        self.mav = R.MAVLink(None, srcSystem=FCU[0], srcComponent=FCU[1])
+
+    def frame(self, msg) -> bytes:
+        return msg.pack(self.mav)
+
+    def step(self, t_us: int, roll: float, pitch: float, target=(0.0, 0.0), mode: int = 2) -> list[bytes]:
+        q = euler_to_quat(roll, pitch, 0.3)
+        ms = t_us // 1000
+        return [self.frame(R.MAVLink_attitude_quaternion_message(ms, *q, 0.01, -0.02, 0.0)),
+                self.frame(R.MAVLink_attitude_target_report_message(ms, target[0], target[1], 0.0, 0.5, mode)),
+                self.frame(R.MAVLink_torque_report_message(t_us, 0.01, -0.01, 0.0, 0.0, 0.0, 0.5))]
+
+
+def make(controller="dnac_outer"):
+    cfg = load_config(None, {"link.dialect": "rosflight", "link.target_component": 250,
+                             "controller.name": controller, "watchdog.hold_s": 0.0, "watchdog.ramp_s": 0.0,
+                             "streams.attitude_hz": 400.0, "streams.attitude_target_hz": 400.0,
+                             "streams.actuator_control_target_hz": 400.0})
+    sent: list[bytes] = []
+    msgs = build_messages(cfg, LinkStats(), datagram=True, periods_ms=DaemonCore.stream_periods_ms(cfg))
+    core = DaemonCore(cfg, build_controller(cfg), request_streams=not msgs.fixed_streams)
+    return Pipeline(msgs, core, sent.append), sent
+
+
+def offsets(sent):
+    rx = R.MAVLink(None)
+    out = []
+    for b in sent:
+        for m in rx.parse_buffer(b) or []:
+            if m.get_type() == "TORQUE_OFFSET":
+                out.append(m)
+    return out
+
+
+def test_steps_on_the_torque_report_and_echo_its_microseconds():
+    p, sent = make()
+    fw = Firmware()
+    p.on_data(fw.frame(R.MAVLink_rosflight_status_message(1, 0, 0, 1, 0, 2, 0, 1000)), time.perf_counter_ns())
+    p.on_data(fw.frame(R.MAVLink_heartbeat_message(2, 0, 0, 0, 0, 3)), time.perf_counter_ns())
+    t = 1_002_500  # 2.5 ms steps (a 400 Hz IMU): not whole milliseconds
+    for k in range(40):
+        for b in fw.step(t + 2500 * k, 0.05, -0.02):
+            p.on_data(b, time.perf_counter_ns())
+        p.tick(time.monotonic())
+    core = p.core
+    assert core.requests.rates_hz == {}  # ROSflight's streams are fixed: nothing requested
+    assert core.armed and core.wd.state == "engaged", core.wd.status()
+    assert math.isclose(core.vstate.x[0], 0.05, abs_tol=1e-6) and math.isclose(core.vstate.x[1], -0.02, abs_tol=1e-6)
+    offs = offsets(sent)
+    assert len(offs) >= 30
+    last = offs[-1]
+    assert last.time_usec == t + 2500 * 39  # the exact sample time, not whole ms
+    assert (last.target_system, last.target_component) == FCU
+    assert any(o.roll != 0.0 for o in offs)  # tilted from a level target: the augmentation acts
+    assert core.vstate.u_total[0] == pytest.approx(0.01)
+
+
+def test_rate_mode_target_is_no_attitude_target():
+    p, sent = make()
+    fw = Firmware()
+    for b in fw.step(5_000_000, 0.0, 0.0, mode=1):  # RATES mode
+        p.on_data(b, time.perf_counter_ns())
+    assert p.messages.targets_not_angles == 1
+    assert p.core.vstate.t_target_us is None
+
+
+def test_offset_status_reaches_status():
+    p, _ = make()
+    fw = Firmware()
+    p.on_data(fw.frame(R.MAVLink_offset_status_message(123, 7, 2, 1, 0, 1)), time.perf_counter_ns())
+    assert p.messages.fcu_offsets == {"accepted": 7, "clamped": 2, "timed_out": 1, "rejected": 0,
+                                      "active": True, "last_time_usec": 123}
+
+
+def test_rosflight_cannot_sign(tmp_path):
+    key = tmp_path / "k"
+    key.write_bytes(b"\x01" * 32)
+    from dnacd.config import ConfigError
+    cfg = load_config(None, {"link.dialect": "rosflight", "link.signing_key_file": str(key)})
+    with pytest.raises(ConfigError, match="MAVLink 1 cannot sign"):
+        build_messages(cfg, LinkStats(), datagram=True, periods_ms={})
