@@ -124,8 +124,9 @@ SCHEMA: tuple[Key, ...] = (
       "How to reach the autopilot: udpin:HOST:PORT, udpout:HOST:PORT or serial:DEVICE:BAUD.",
       check=_check_endpoint),
     K("link", "dialect", str, "common", "",
-      "MAVLink dialect of the autopilot: common (MAVLink 2: PX4-style, sim_link) or rosflight (MAVLink 1, "
-      "ROSflight with the offset contract; set target_component = 250).", choices=("common", "rosflight")),
+      "MAVLink dialect of the autopilot: common (MAVLink 2: PX4-style, sim_link), rosflight (MAVLink 1, "
+      "ROSflight with the offset contract; set target_component = 250) or auto (from its first HEARTBEAT).",
+      choices=("common", "rosflight", "auto")),
     K("link", "target_system", int, 1, "", "MAVLink system id of the autopilot (the only one listened to).", 1, 255),
     K("link", "target_component", int, 1, "", "MAVLink component id of the autopilot (the only one listened to).", 1, 255),
     K("link", "source_system", int, 1, "", "dnacd's own MAVLink system id (normally the vehicle's).", 1, 255),

@@ -219,6 +219,11 @@ class DaemonCore:
         if self.cut_log and self.cut_log[-1]["zero_sent_unix_s"] is None:
             self.cut_log[-1]["zero_sent_unix_s"] = unix_s
 
+    def streams_fixed(self) -> None:
+        """The autopilot's streams turned out not to be requestable (ROSflight):
+        stop asking."""
+        self.requests = StreamRequests({}, self.requests.retry_s)
+
     def heartbeat_fresh(self, now_s: float) -> bool:
         """A HEARTBEAT arrived within the watchdog's heartbeat timeout."""
         return self.hb_mono is not None and now_s - self.hb_mono <= self.wd.p.heartbeat_timeout_s

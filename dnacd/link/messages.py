@@ -36,6 +36,7 @@ class CommonMessages:
     go, per the offset contract.
     """
 
+    name = "common"
     fixed_streams = False
     fcu_offsets = None  # no firmware-side offset counters in this dialect
 

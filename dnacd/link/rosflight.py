@@ -43,6 +43,7 @@ class RosflightMessages:
     dnacd.link.dialects.load("rosflight")). periods_ms: stream name ->
     expected period [ms], for the drop counts."""
 
+    name = "rosflight"
     fixed_streams = True  # the firmware streams at its IMU rate; nothing to request
 
     def __init__(self, codec: Codec, *, periods_ms: dict[str, float], target_system: int,

@@ -26,6 +26,7 @@ from dnacd.core.core import DaemonCore
 from dnacd.link.codec import Codec
 from dnacd.link.endpoint import parse_endpoint
 from dnacd.link import dialects
+from dnacd.link.autodetect import AutoMessages
 from dnacd.link.messages import CommonMessages
 from dnacd.link.rosflight import RosflightMessages
 from dnacd.link.stats import LinkStats
@@ -53,21 +54,34 @@ def build_controller(cfg: Config):
         raise ConfigError(f"[controller.{c.name}]: {e}") from None
 
 
-def build_messages(cfg: Config, stats: LinkStats, *, datagram: bool, periods_ms: dict):
-    """The link's codec and translator from the [link] section (its dialect).
+def build_messages(cfg: Config, stats: LinkStats, *, datagram: bool, periods_ms: dict, on_decided=None):
+    """The link's codec and translator from the [link] section (its dialect;
+    "auto": decided at the first HEARTBEAT, then on_decided(name, translator)).
     Raises ConfigError when the dialect is unavailable or cannot do what is asked."""
     c = cfg.link
+
+    def translator(name: str):
+        try:
+            dialect = dialects.load(name)
+            codec = Codec(source_system=c.source_system, source_component=c.source_component,
+                          target_system=c.target_system, target_component=c.target_component,
+                          stats=stats, signing_key=cfg.signing_key, signing_link_id=c.signing_link_id,
+                          signing_required=c.signing_required, datagram=datagram, dialect=dialect)
+        except (dialects.DialectError, ValueError) as e:
+            raise ConfigError(f"[link] dialect = {c.dialect!r}: {e}") from None
+        cls = RosflightMessages if name == "rosflight" else CommonMessages
+        return cls(codec, periods_ms=periods_ms, target_system=c.target_system,
+                   target_component=c.target_component, group_mlx=c.group_mlx)
+
+    if c.dialect != "auto":
+        return translator(c.dialect)
     try:
-        dialect = dialects.load(c.dialect)
-        codec = Codec(source_system=c.source_system, source_component=c.source_component,
-                      target_system=c.target_system, target_component=c.target_component,
-                      stats=stats, signing_key=cfg.signing_key, signing_link_id=c.signing_link_id,
-                      signing_required=c.signing_required, datagram=datagram, dialect=dialect)
-    except (dialects.DialectError, ValueError) as e:
-        raise ConfigError(f"[link] dialect = {c.dialect!r}: {e}") from None
-    cls = RosflightMessages if c.dialect == "rosflight" else CommonMessages
-    return cls(codec, periods_ms=periods_ms, target_system=c.target_system,
-               target_component=c.target_component, group_mlx=c.group_mlx)
+        rosflight = dialects.load("rosflight")
+    except dialects.DialectError as e:
+        log.warning("dialect auto: only common can be detected (%s)", e)
+        rosflight = None
+    return AutoMessages(translator, target_system=c.target_system, target_component=c.target_component,
+                        rosflight_dialect=rosflight, common_dialect=dialects.load("common"), on_decided=on_decided)
 
 
 class Daemon:
@@ -140,7 +154,7 @@ class Daemon:
                 "connected": self._connected(now),
                 "signing": bool(self.messages and self.messages.codec.signing),
                 "signing_required": bool(self.cfg.link.signing_required),
-                "dialect": self.cfg.link.dialect,
+                "dialect": (self.messages.name if self.messages is not None else None) or self.cfg.link.dialect,
                 "streams_accepted": sorted(self.messages.stream_message(m)
                                            for m in (core.requests.accepted if core else ()))}
         link.update(self.stats.as_dict())
@@ -183,7 +197,8 @@ class Daemon:
         if self.core is None:
             # The link's translator first: a dialect that is not there fails before a trainer starts.
             self.messages = build_messages(self.cfg, self.stats, datagram=self.endpoint.kind != "serial",
-                                           periods_ms=DaemonCore.stream_periods_ms(self.cfg))
+                                           periods_ms=DaemonCore.stream_periods_ms(self.cfg),
+                                           on_decided=self._on_dialect)
             self.core = DaemonCore(self.cfg, build_controller(self.cfg),
                                    request_streams=not self.messages.fixed_streams)
 
@@ -194,6 +209,11 @@ class Daemon:
                 self.core.controller.close()
             except Exception:
                 log.exception("controller close failed")
+
+    def _on_dialect(self, name: str, translator) -> None:
+        """dialect = "auto" decided (first HEARTBEAT)."""
+        if translator.fixed_streams:
+            self.core.streams_fixed()
 
     def _transport_send(self, data: bytes) -> None:
         self.transport.send(data)

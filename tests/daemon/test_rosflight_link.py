@@ -40,14 +40,16 @@ class Firmware:
                 self.frame(R.MAVLink_torque_report_message(t_us, 0.01, -0.01, 0.0, 0.0, 0.0, 0.5))]
 
 
-def make(controller="dnac_outer"):
-    cfg = load_config(None, {"link.dialect": "rosflight", "link.target_component": 250,
+def make(controller="dnac_outer", dialect="rosflight"):
+    cfg = load_config(None, {"link.dialect": dialect, "link.target_component": 250,
                              "controller.name": controller, "watchdog.hold_s": 0.0, "watchdog.ramp_s": 0.0,
                              "streams.attitude_hz": 400.0, "streams.attitude_target_hz": 400.0,
                              "streams.actuator_control_target_hz": 400.0})
     sent: list[bytes] = []
-    msgs = build_messages(cfg, LinkStats(), datagram=True, periods_ms=DaemonCore.stream_periods_ms(cfg))
-    core = DaemonCore(cfg, build_controller(cfg), request_streams=not msgs.fixed_streams)
+    holder = {}
+    msgs = build_messages(cfg, LinkStats(), datagram=True, periods_ms=DaemonCore.stream_periods_ms(cfg),
+                          on_decided=lambda name, tr: tr.fixed_streams and holder["core"].streams_fixed())
+    core = holder["core"] = DaemonCore(cfg, build_controller(cfg), request_streams=not msgs.fixed_streams)
     return Pipeline(msgs, core, sent.append), sent
 
 
@@ -108,3 +110,27 @@ def test_rosflight_cannot_sign(tmp_path):
     cfg = load_config(None, {"link.dialect": "rosflight", "link.signing_key_file": str(key)})
     with pytest.raises(ConfigError, match="MAVLink 1 cannot sign"):
         build_messages(cfg, LinkStats(), datagram=True, periods_ms={})
+
+
+def test_auto_dialect_from_a_rosflight_heartbeat():
+    p, sent = make(dialect="auto")
+    assert p.messages.name is None and p.core.requests.rates_hz  # undecided: common requests pending
+    fw = Firmware()
+    for b in fw.step(1_000_000, 0.1, 0.0):  # before any heartbeat: not taken
+        p.on_data(b, time.perf_counter_ns())
+    assert p.core.vstate.t_us is None
+    p.on_data(fw.frame(R.MAVLink_heartbeat_message(2, 0, 0, 0, 0, 3)), time.perf_counter_ns())
+    assert p.messages.name == "rosflight" and p.messages.fixed_streams
+    assert p.core.requests.rates_hz == {}
+    for b in fw.step(1_002_500, 0.1, 0.0):
+        p.on_data(b, time.perf_counter_ns())
+    assert p.core.vstate.t_us == 1_002_500
+
+
+def test_auto_dialect_from_a_mavlink2_heartbeat():
+    from pymavlink.dialects.v20 import common as mav2
+    p, _ = make(dialect="auto")
+    tx = mav2.MAVLink(None, srcSystem=1, srcComponent=250)
+    p.on_data(mav2.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(tx), time.perf_counter_ns())
+    assert p.messages.name == "common" and not p.messages.fixed_streams
+    assert p.core.requests.rates_hz  # the common dialect's streams are requested
