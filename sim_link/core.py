@@ -30,8 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim_link import disturbances as dist
+from sim_link.attitude import euler_to_quat, quat_to_rot
 from sim_link.autopilot import Autopilot, AutopilotParams
-from sim_link.physics import QuadPhysics, euler_to_quat, load_vehicle, quat_to_rot
+from sim_link.physics import QuadPhysics, load_vehicle
 from sim_link.scenario import Scenario, load_scenario
 from sim_link.trajectories import make_trajectory
 

@@ -35,6 +35,7 @@ import math
 
 import numpy as np
 
+from sim_link.attitude import quat_to_rot
 from sim_link.physics import VehicleParams
 
 
@@ -278,8 +279,6 @@ class Bottle(Disturbance):
         return (y[0] + pa[0], y[1] + pa[1], y[2] + pa[2]), (y[3] + va[0], y[4] + va[1], y[5] + va[2])
 
     def initial_state(self, y):
-        from sim_link.physics import quat_to_rot
-
         R = quat_to_rot(y[6], y[7], y[8], y[9])
         P, V = self._attach(y, R)
         stretch = (self.mb + self.ms) * self.g / self.k

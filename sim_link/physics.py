@@ -33,6 +33,8 @@ from typing import Protocol, Sequence
 
 import tomllib
 
+from .attitude import euler_to_quat, quat_to_euler, quat_to_rot
+
 VEHICLES_DIR = Path(__file__).with_name("vehicles")
 
 N_BASE = 17  # length of the rigid-body + motor part of the state
@@ -148,39 +150,6 @@ def load_vehicle(name_or_path: str) -> VehicleParams:
         autopilot=dict(raw["autopilot"]),
     )
 
-
-# ---------------------------------------------------------------- small math
-
-
-def quat_to_rot(qw: float, qx: float, qy: float, qz: float) -> tuple[float, ...]:
-    """Row-major 3x3 rotation body->NED of a unit quaternion (w, x, y, z)."""
-    return (
-        1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy),
-        2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx),
-        2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy),
-    )
-
-
-def quat_to_euler(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
-    """ZYX Euler angles (roll, pitch, yaw) [rad] of a unit quaternion."""
-    roll = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
-    s = 2 * (qw * qy - qz * qx)
-    pitch = math.asin(s if -1.0 < s < 1.0 else math.copysign(1.0, s))
-    yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-    return roll, pitch, yaw
-
-
-def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """Unit quaternion (w, x, y, z) of ZYX Euler angles [rad]."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
 
 
 class Coupled(Protocol):

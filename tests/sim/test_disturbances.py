@@ -9,7 +9,8 @@ import pytest
 
 from sim_link.core import Sim
 from sim_link.disturbances import Fan, _Gauss, _OU
-from sim_link.physics import euler_to_quat, load_vehicle, quat_to_rot
+from sim_link.attitude import euler_to_quat, quat_to_rot
+from sim_link.physics import load_vehicle
 from sim_link.scenario import parse_scenario
 
 TICK = 1 / 250

@@ -8,8 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from sim_link.attitude import euler_to_quat, quat_to_euler, quat_to_rot
 from sim_link.core import Sim
-from sim_link.physics import QuadPhysics, load_vehicle, quat_to_euler, quat_to_rot, euler_to_quat
+from sim_link.physics import QuadPhysics, load_vehicle
 from sim_link.scenario import parse_scenario
 
 
