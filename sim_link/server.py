@@ -37,6 +37,7 @@ import time
 from dataclasses import dataclass, field
 
 from . import mavlink_io
+from .attitude import quat_to_euler
 from .faults import FaultSet
 from .mavlink_io import mavlink
 from .transports import make_transport
@@ -83,14 +84,6 @@ class LinkOptions:
     signing_key: bytes | None = None  # 32 bytes: sign what we send, verify what we get
     signing_required: bool = False  # with a key: drop unsigned / badly signed frames
     log: object = field(default=None)  # callable(str) for progress; default: stderr
-
-
-def _euler_from_quat(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """ZYX Euler angles (roll, pitch, yaw) [rad] of quaternion (w, x, y, z)."""
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
 
 
 def _get(s, name):
@@ -478,7 +471,7 @@ class VehicleLink:
 
     def _truth_row(self) -> None:
         s = self._sample()
-        rt, pt, _ = _euler_from_quat(*[float(v) for v in _get(s, "q_target")])
+        rt, pt, _ = quat_to_euler(*[float(v) for v in _get(s, "q_target")])
         self._err2_sum += (_get(s, "roll") - rt) ** 2 + (_get(s, "pitch") - pt) ** 2
         if self._truth is None:
             return
