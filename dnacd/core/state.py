@@ -7,7 +7,7 @@ passes plain numbers), never the wall clock.
 - x_dot = Euler-angle rates [rad/s] from the body rates p, q, r [rad/s] by the
   kinematic map (:func:`euler_rates`), not the body rates themselves:
   phi_dot = p + (q sin phi + r cos phi) tan theta, theta_dot = q cos phi - r sin phi.
-- x_d = [roll, pitch] of the ATTITUDE_TARGET quaternion, ZYX Euler (:func:`quat_to_euler`).
+- x_d = [roll, pitch] of the ATTITUDE_TARGET quaternion, ZYX Euler (:func:`dnacd.core.attitude.quat_to_euler`).
 - x_d_dot [rad/s]: the target's body rates through the same map evaluated at
   the *target* attitude. Why: an autopilot that publishes them (sim_link and
   ROSflight-style cascades do: the feed-forward rates of the moving target)
@@ -30,6 +30,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from dnacd.core.attitude import quat_to_euler
 
 # ATTITUDE_TARGET type_mask bits (MAVLink ATTITUDE_TARGET_TYPEMASK).
 TYPEMASK_BODY_RATES_IGNORE = 0x07
@@ -60,31 +62,6 @@ def euler_rates(phi: float, theta: float, p: float, q: float, r: float) -> tuple
         ct = 1e-6 if ct >= 0 else -1e-6
     t = math.sin(theta) / ct
     return p + (q * s + r * c) * t, q * c - r * s
-
-
-def quat_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) [rad], ZYX convention, of a unit quaternion (w, x, y, z).
-
-    The quaternion is normalized first; a zero or non-finite one gives NaNs
-    (the caller treats the sample as invalid)."""
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    if not (n > 1e-9) or not math.isfinite(n):
-        return math.nan, math.nan, math.nan
-    w, x, y, z = w / n, x / n, y / n, z / n
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    sp = 2.0 * (w * y - z * x)
-    pitch = math.asin(1.0 if sp > 1.0 else (-1.0 if sp < -1.0 else sp))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """Unit quaternion (w, x, y, z) of ZYX Euler angles [rad]; inverse of quat_to_euler."""
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 def _finite(*vals: float) -> bool:

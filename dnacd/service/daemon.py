@@ -28,7 +28,8 @@ from dnacd.config import Config, ConfigError
 from dnacd.link.codec import Codec
 from dnacd.link.endpoint import parse_endpoint
 from dnacd.link.stats import LinkStats
-from dnacd.core.state import INVALID, OUT_OF_ORDER, REBOOT, VehicleState, euler_to_quat
+from dnacd.core.attitude import euler_to_quat
+from dnacd.core.state import INVALID, OUT_OF_ORDER, REBOOT, VehicleState
 from dnacd.core.watchdog import CUT, ENGAGED, Watchdog, WatchdogParams
 
 log = logging.getLogger("dnacd.service.daemon")

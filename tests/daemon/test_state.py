@@ -4,7 +4,8 @@ import math
 
 import pytest
 
-from dnacd.core.state import INVALID, OK, OUT_OF_ORDER, REBOOT, VehicleState, euler_rates, quat_to_euler
+from dnacd.core.attitude import quat_to_euler
+from dnacd.core.state import INVALID, OK, OUT_OF_ORDER, REBOOT, VehicleState, euler_rates
 
 
 def quat_from_euler(r, p, y):

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from dnacd.core.state import euler_to_quat, quat_to_euler
+from dnacd.core.attitude import euler_to_quat, quat_to_euler
 
 
 def test_euler_quat_round_trip():

@@ -45,6 +45,7 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
+from dnacd.core.attitude import euler_to_quat
 from dnacd.link.codec import FrameSink
 
 _MAX_WARMUP_S = 120.0  # ticks stored before a window is asked for
@@ -53,15 +54,6 @@ _MAX_WARMUP_S = 120.0  # ticks stored before a window is asked for
 def default_fcu_step_ms(rate_hz: float) -> int:
     """FCU clock step per sample [ms]: the real period, but at least 1 ms."""
     return max(1, int(round(1000.0 / rate_hz)))
-
-
-def euler_to_quat(roll: float, pitch: float, yaw: float) -> list[float]:
-    """(w, x, y, z) of ZYX Euler angles [rad]."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
 
 
 class Vehicle:
