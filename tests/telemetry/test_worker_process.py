@@ -18,7 +18,7 @@ import numpy as np
 import psutil
 import pytest
 
-import dnacd.telemetry.telemetry as T
+import dnacd.telemetry.worker_process as WP
 from dnacd.telemetry import Telemetry, read_rrd
 from dnacd.telemetry import entities as E
 
@@ -60,7 +60,7 @@ def test_daemon_never_loads_rerun_and_survives_its_worker_being_killed(run_pair,
 
 
 def test_stalled_worker_drops_whole_flushes_and_never_blocks_the_producer(tmp_path, monkeypatch):
-    monkeypatch.setattr(T, "MAX_OUTBUF_BYTES", 64 * 1024)  # reach "worker behind" with a few flushes
+    monkeypatch.setattr(WP, "MAX_OUTBUF_BYTES", 64 * 1024)  # reach "worker behind" with a few flushes
     path = tmp_path / "stall.rrd"
     tel = Telemetry.from_config({"mode": "save", "path": str(path), "rate_hz": 50, "buffer_steps": 5000},
                                 strict=True)
