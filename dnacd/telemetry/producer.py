@@ -5,7 +5,7 @@ Contract: each call (``step``, ``event``, ``training``, ``link_rates``,
 rerun call, no lock, never blocks, never raises; malformed input is counted
 in ``bad_inputs``). When the consumer (the sender thread, see
 :mod:`.telemetry`) falls behind, a ring overwrites its oldest rows and counts
-them in ``dropped``. The row layouts are :data:`STEP_COLS` / :data:`POSE_COLS`
+them in ``dropped``. The row layouts are :data:`STEP_COLS` / :data:`POSE_COLS` / :data:`TRAIN_COLS`
 below; :mod:`.sanitize` turns drained rows into what gets logged.
 
 Units in: angles [rad], rates [rad/s], torques [normalized], FCU time [us],
@@ -21,6 +21,7 @@ from dnacd.telemetry.ring import Ring
 _NAN = float("nan")
 STEP_COLS = 14  # t_us, wall_s, x0, x1, xd0, xd1, ua0, ua1, ut0, ut1, f0, f1, w_norm, authority
 POSE_COLS = 12  # t_us, wall_s, pos(3), vel(3), quat xyzw(4)  (target path kept aside)
+TRAIN_COLS = 4  # t_us, wall_s, cycle, loss
 SMALL_RING_ROWS = 4096  # bound of the rings of the sparse streams (events, training, rates, targets)
 
 

@@ -21,7 +21,7 @@ import logging
 
 import numpy as np
 
-from dnacd.telemetry.producer import POSE_COLS, STEP_COLS, Producer
+from dnacd.telemetry.producer import POSE_COLS, STEP_COLS, TRAIN_COLS, Producer
 
 MAX_TEXT_CHARS = 4000  # event text beyond this is cut
 
@@ -73,67 +73,60 @@ class RowSanitizer:
         self.bad_rows = 0
 
     def batch(self, rings: Producer) -> tuple[dict | None, int]:
-        """Drain every ring: (the batch, or None if nothing was pending; the rows it holds, targets not counted)."""
-        b: dict = {}
-        n = 0
-        rows = rings.steps.drain()
-        if rows:
-            a, bad = to_float_rows(rows, STEP_COLS)
-            self.bad_rows += bad
-            if len(a):
-                b["steps"] = a
-                n += len(a)
-        rows = rings.events.drain()
-        if rows:
-            good = []
-            for t, wall, level, text in rows:
-                try:
-                    good.append((float(t), float(wall), level_name(level), str(text)[:MAX_TEXT_CHARS]))
-                except (TypeError, ValueError):
-                    self.bad_rows += 1
-            if good:
-                b["events"] = good
-                n += len(good)
-        rows = rings.train.drain()
-        if rows:
-            a, bad = to_float_rows(rows, 4)
-            self.bad_rows += bad
-            if len(a):
-                b["train"] = a
-                n += len(a)
-        rows = rings.rates.drain()
-        if rows:
-            good = []
-            for t, wall, rates in rows:
-                clean = {}
-                for name, v in rates.items():
-                    if isinstance(v, dict):
-                        v = v.get("rate_hz")
-                    try:
-                        clean[str(name)] = float(v)
-                    except (TypeError, ValueError):
-                        self.bad_rows += 1
-                try:
-                    good.append((float(t), float(wall), clean))
-                except (TypeError, ValueError):
-                    self.bad_rows += 1
-            if good:
-                b["rates"] = good
-                n += len(good)
-        targets = []
-        for t, tn, te, td in rings.targets.drain():
+        """Drain every ring: (the batch, or None if nothing was left; the rows it holds, targets not counted)."""
+        # Drained in this order, each cleaned before the next is drained.
+        parts = {
+            "steps": self._numeric(rings.steps, STEP_COLS),
+            "events": self._events(rings.events.drain()),
+            "train": self._numeric(rings.train, TRAIN_COLS),
+            "rates": self._rates(rings.rates.drain()),
+            "targets": self._targets(rings.targets.drain()),
+        }
+        poses = self._numeric(rings.poses, POSE_COLS)
+        parts["poses"] = poses[np.isfinite(poses[:, :8]).all(axis=1)]
+        b = {k: v for k, v in parts.items() if len(v)}
+        n = sum(len(v) for k, v in b.items() if k != "targets")
+        return (b if b else None), n
+
+    def _numeric(self, ring, ncols: int) -> np.ndarray:
+        rows = ring.drain()
+        if not rows:
+            return np.empty((0, ncols))
+        a, bad = to_float_rows(rows, ncols)
+        self.bad_rows += bad
+        return a
+
+    def _events(self, rows: list) -> list:
+        good = []
+        for t, wall, level, text in rows:
             try:
-                targets.append((float(t) * 1e-6, float(tn), float(te), float(td)))
+                good.append((float(t), float(wall), level_name(level), str(text)[:MAX_TEXT_CHARS]))
             except (TypeError, ValueError):
                 self.bad_rows += 1
-        if targets:
-            b["targets"] = targets
-        rows = rings.poses.drain()
-        if rows:
-            a, bad = to_float_rows(rows, POSE_COLS)
-            self.bad_rows += bad
-            a = a[np.isfinite(a[:, :8]).all(axis=1)]
-            if len(a):
-                b["poses"] = a
-                n += len(a)
-        return (b if b else None), n
+        return good
+
+    def _rates(self, rows: list) -> list:
+        good = []
+        for t, wall, rates in rows:
+            clean = {}
+            for name, v in rates.items():
+                if isinstance(v, dict):
+                    v = v.get("rate_hz")
+                try:
+                    clean[str(name)] = float(v)
+                except (TypeError, ValueError):
+                    self.bad_rows += 1
+            try:
+                good.append((float(t), float(wall), clean))
+            except (TypeError, ValueError):
+                self.bad_rows += 1
+        return good
+
+    def _targets(self, rows: list) -> list:
+        good = []
+        for t, tn, te, td in rows:
+            try:
+                good.append((float(t) * 1e-6, float(tn), float(te), float(td)))  # FCU time [us] -> [s]
+            except (TypeError, ValueError):
+                self.bad_rows += 1
+        return good
