@@ -31,7 +31,8 @@ import numpy as np
 
 from dnacd.core.samples import (ATTITUDE, ATTITUDE_TARGET, LOCAL_POSITION, TORQUE, Attitude, AttitudeTarget, Beat,
                                 Heartbeat, LocalPosition, Offset, StatusText, StreamAck, StreamRequest, Torque)
-from dnacd.core.state import INVALID, OUT_OF_ORDER, REBOOT, VehicleState, euler_to_quat
+from dnacd.core.attitude import euler_to_quat
+from dnacd.core.state import INVALID, OUT_OF_ORDER, REBOOT, VehicleState
 from dnacd.core.streams import StreamRequests
 from dnacd.core.watchdog import CUT, ENGAGED, Watchdog, WatchdogParams
 

@@ -27,7 +27,7 @@ run at its IMU rate and cannot be requested (``fixed_streams``).
 from __future__ import annotations
 
 from dnacd.core.samples import Attitude, AttitudeTarget, Beat, Heartbeat, Offset, StatusText, Torque
-from dnacd.core.state import euler_to_quat, quat_to_euler
+from dnacd.core.attitude import euler_to_quat, quat_to_euler
 from dnacd.link.codec import Codec
 
 _STATUSTEXT_MAX = 50  # STATUSTEXT.text [bytes]

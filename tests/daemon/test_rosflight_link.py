@@ -9,7 +9,7 @@ import pytest
 
 from dnacd.config import load_config
 from dnacd.core.core import DaemonCore
-from dnacd.core.state import euler_to_quat
+from dnacd.core.attitude import euler_to_quat
 from dnacd.link import dialects
 from dnacd.link.stats import LinkStats
 from dnacd.service.daemon import build_controller, build_messages
