@@ -88,7 +88,8 @@ class DaemonCore:
         self.statustexts_sent = 0
         self._zero_left = 0
         self._zero_last_s = 0.0
-        self._lat = np.zeros(_LAT_RING, dtype=np.int64)
+        # A Python list: storing an int into it costs half an np.int64 item assignment.
+        self._lat = [0] * _LAT_RING
         self._lat_i = 0
         self._lat_max_ns = 0
         self._step_open = False
@@ -419,7 +420,7 @@ class DaemonCore:
         adds the link, the phase and telemetry."""
         n = min(self._lat_i, _LAT_RING)
         if n:
-            p50, p99 = (float(v) for v in np.percentile(self._lat[:n] / 1000.0, [50, 99]))
+            p50, p99 = (float(v) for v in np.percentile(np.array(self._lat[:n], dtype=np.int64) / 1000.0, [50, 99]))
         else:
             p50 = p99 = 0.0
         ctrl = self.controller

@@ -54,6 +54,8 @@ class CommonMessages:
         self._encoders = {Offset: self._offset, Beat: _beat, StreamRequest: self._stream_request,
                           StatusText: _statustext}
         self._controls = [0.0] * 8
+        # msgId -> (its MessageStats, its decoder or None), filled as ids arrive
+        self._routes: dict[int, tuple] = {}
 
     @staticmethod
     def stream_message(stream: str) -> str:
@@ -63,11 +65,14 @@ class CommonMessages:
     def decode(self, data: bytes) -> list:
         """Received bytes -> the samples they carry, in order (never raises)."""
         out = []
-        stats = self.stats
+        routes = self._routes
         for m in self.codec.decode(data):
-            s = stats.msg(m.get_type())
+            mid = m.get_msgId()
+            r = routes.get(mid)
+            if r is None:  # first frame of this id: one name lookup, then one dict hit per frame
+                r = routes[mid] = (self.stats.msg(m.get_type()), self._decoders.get(mid))
+            s, f = r
             s.count += 1
-            f = self._decoders.get(m.get_msgId())
             if f is None:
                 continue
             sample = f(m, s)

@@ -37,9 +37,10 @@ class Pipeline:
             log.exception("decode failed")
             return
         core = self.core
+        now_s = time.monotonic()  # once per buffer: its samples all arrived at t_ns
         for s in samples:
             try:
-                cmds = core.on_sample(s, time.monotonic())
+                cmds = core.on_sample(s, now_s)
                 if cmds:
                     self.send_commands(cmds)
                 core.end_step(time.perf_counter_ns() - t_ns)
