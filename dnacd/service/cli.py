@@ -184,6 +184,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             log.error("invalid configuration: [log] level: %s", exc)
             return int(Exit.ERROR)
+    from dnacd.service import eventloop
     from dnacd.service.daemon import Daemon
 
     notifier = Notifier.from_env()
@@ -197,7 +198,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     log.info("dnacd %s starting (config %s)", _version(), path or "embedded default")
     try:
-        code = asyncio.run(main())
+        code = eventloop.run(main)
     except KeyboardInterrupt:
         code = int(Exit.ERROR)
     except Exception:  # noqa: BLE001 - log the crash for the journal, exit non-zero

@@ -36,7 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     q.add_argument("--variant", action="append", default=[], metavar="NAME:KEY=VALUE[,KEY=VALUE]",
                    help="experiment (repeatable): measure dnacd once more with these config overrides "
                         "(section.key=value, TOML values) and/or switch_interval_us=US (the daemon launched "
-                        "with sys.setswitchinterval); e.g. tel100:telemetry.rate_hz=100")
+                        "with sys.setswitchinterval) and/or event_loop=asyncio|uvloop|auto (DNACD_EVENT_LOOP for the "
+                        "daemon); e.g. tel100:telemetry.rate_hz=100, uv:event_loop=uvloop")
     _common(q)
     q.set_defaults(bench_func=cmd_latency)
 
@@ -112,8 +113,8 @@ def _refs(text: str) -> list[str]:
     return refs
 
 
-def parse_variant(text: str) -> tuple[str, dict, float | None]:
-    """'NAME:section.key=value,...' -> (NAME, {section: {key: value}}, switch_interval_us)."""
+def parse_variant(text: str) -> tuple[str, dict, float | None, str | None]:
+    """'NAME:section.key=value,...' -> (NAME, {section: {key: value}}, switch_interval_us, event_loop)."""
     import tomllib
 
     name, sep, rest = text.partition(":")
@@ -121,6 +122,7 @@ def parse_variant(text: str) -> tuple[str, dict, float | None]:
         raise ValueError(f"--variant {text!r}: expected NAME:KEY=VALUE[,KEY=VALUE]")
     overrides: dict = {}
     switch = None
+    event_loop = None
     for item in rest.split(","):
         key, eq, value = item.partition("=")
         key = key.strip()
@@ -135,11 +137,17 @@ def parse_variant(text: str) -> tuple[str, dict, float | None]:
                 raise ValueError(f"--variant {text!r}: switch_interval_us={value!r} must be a number > 0")
             switch = float(v)
             continue
+        if key == "event_loop":
+            from dnacd.service.eventloop import CHOICES
+            if v not in CHOICES:
+                raise ValueError(f"--variant {text!r}: event_loop={value!r} must be one of {', '.join(CHOICES)}")
+            event_loop = v
+            continue
         sec, dot, k = key.partition(".")
         if not dot or not sec or not k:
             raise ValueError(f"--variant {text!r}: key {key!r} must be section.key (e.g. telemetry.rate_hz)")
         overrides.setdefault(sec, {})[k] = v
-    return name.strip(), overrides, switch
+    return name.strip(), overrides, switch, event_loop
 
 
 def _check_args(args) -> None:
@@ -348,7 +356,8 @@ def cmd_latency(args) -> int:
                 runs.append(run_one(t, args.rate, args.duration, wd, controller=args.controller,
                                     telemetry=args.telemetry, warmup_s=args.warmup, sched=args.sched,
                                     variant=v[0] if v else None, overrides=v[1] if v else None,
-                                    switch_interval_us=v[2] if v else None, log=log))
+                                    switch_interval_us=v[2] if v else None, event_loop=v[3] if v else None,
+                                    log=log))
         except BenchError as e:
             print(f"dnacd bench: {e}", file=sys.stderr)
             return 1

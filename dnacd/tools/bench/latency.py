@@ -203,7 +203,7 @@ _SWITCH_WRAPPER = ("import sys; sys.setswitchinterval({s!r}); from dnacd.service
 def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, controller: str = "dnac",
             telemetry: str = "off", warmup_s: float = 1.0, fcu_step_ms: int | None = None,
             sched: str = "other", switch_interval_us: float | None = None, variant: str | None = None,
-            overrides: dict | None = None, log=None) -> dict:
+            overrides: dict | None = None, event_loop: str | None = None, log=None) -> dict:
     """Measure one companion; returns the run's figures (latency in us).
 
     sched: "other" (default scheduling) or "fifo": the vehicle and the
@@ -214,6 +214,7 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
     a demoted thread holding the GIL would stall the realtime loop (priority
     inversion; seen while developing this, p99 ~90 ms with telemetry on).
     switch_interval_us: dnacd only, run it with sys.setswitchinterval(us/1e6).
+    event_loop: dnacd only, its DNACD_EVENT_LOOP (dnacd/service/eventloop.py); None = inherited.
     variant / overrides: dnacd only, a label and {section: {key: value}}
     merged into the generated config (experiments side by side).
     """
@@ -257,7 +258,11 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
                 cmd = [py, "-c", _SWITCH_WRAPPER.format(s=switch_interval_us * 1e-6), "run", "--config", str(cfg)]
         else:
             cmd = [py, "-m", f"dnacd.tools.bench.{target}_ref", "--link", link]
-        companion = subprocess.Popen(prefix + cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=comp_err)
+        env = None
+        if target == "dnacd" and event_loop:
+            env = dict(os.environ, DNACD_EVENT_LOOP=event_loop)
+        companion = subprocess.Popen(prefix + cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=comp_err,
+                                     env=env)
         try:
             vlines.wait_for("BENCH VEHICLE ANSWERING", STARTUP_TIMEOUT_S, vehicle, "bench vehicle")
         except BenchError as e:
@@ -317,7 +322,8 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
            "controller": controller if target == "dnacd" else None,
            "telemetry": telemetry if target == "dnacd" else None, "sched": sched,
            "switch_interval_us": switch_interval_us if target == "dnacd" else None,
-           "variant": variant if target == "dnacd" else None, "overrides": overrides if target == "dnacd" else None}
+           "variant": variant if target == "dnacd" else None,
+           "event_loop": event_loop if target == "dnacd" else None, "overrides": overrides if target == "dnacd" else None}
     res.update(latency_figures(data["latency_ns"]))
     lat_us = data["latency_ns"] / 1000.0
     period_us = 1e6 / rate_hz
