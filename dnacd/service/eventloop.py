@@ -1,7 +1,7 @@
 """Which asyncio event loop the daemon runs on.
 
 ``DNACD_EVENT_LOOP`` (environment) = ``asyncio`` (default: the standard
-library's selector loop), ``uvloop`` (libuv's loop, the ``uvloop`` extra;
+library's selector loop), ``uvloop`` (libuv's loop, the ``uvloop`` package;
 falls back to asyncio with a warning when it is not installed) or ``auto``
 (uvloop when importable, else asyncio). An environment variable, not a
 config key, because it is a deployment choice measured by ``dnacd bench
@@ -37,7 +37,7 @@ def loop_factory(choice: str | None = None):
         import uvloop
     except ImportError:
         if choice == "uvloop":
-            log.warning("%s=uvloop but uvloop is not installed (pip install 'dnacd[uvloop]'): using asyncio", ENV)
+            log.warning("%s=uvloop but uvloop is not installed (pip install uvloop): using asyncio", ENV)
         return "asyncio", None
     return "uvloop", uvloop.new_event_loop
 
