@@ -74,6 +74,7 @@ def test_hotpath_runs_the_real_daemon_path():
     assert p.returncode == 0, p.stderr[-3000:]
     assert "echo reference path" in p.stdout and "daemon, controller dnac_outer" in p.stdout
     assert "(1000 offsets sent)" in p.stdout  # every fed ATTITUDE produced an offset (watchdog engaged)
-    shares = [float(line.split("%")[0]) for line in p.stdout.splitlines() if line.strip().endswith(
-        ("parse/encode", "controller", "watchdog", "rates)", "stats)", "glue", "math)"))]
-    assert len(shares) == 7 and abs(sum(shares) - 100.0) < 1.0
+    from dnacd.tools.bench.hotpath import GROUPS
+    labels = tuple(label for _, label in GROUPS) + ("other (Python builtins, numpy, math)",)
+    shares = [float(line.split("%")[0]) for line in p.stdout.splitlines() if line.strip().endswith(labels)]
+    assert len(shares) == len(labels) and abs(sum(shares) - 100.0) < 1.0
