@@ -70,6 +70,9 @@ class DaemonCore:
         self.vstate = VehicleState(reboot_threshold_ms=cfg.watchdog.reboot_threshold_ms)
         self.wd = Watchdog(WatchdogParams.from_config(cfg.watchdog, cfg.trainer))
         self.authority_limit = float(cfg.controller.authority)
+        # In lockstep the vehicle waits for the answer to each ATTITUDE: a cut daemon
+        # answers with a zero instead of going silent (silence would stall the clock).
+        self._answer_every_step = bool(cfg.controller.lockstep)
         self._zero_n = cfg.watchdog.zero_offsets
         s = cfg.streams
         self.period_ms = self.stream_periods_ms(cfg)
@@ -269,7 +272,7 @@ class DaemonCore:
         a = wd.authority
         if a > 0.0 and u is not None:
             out.append(self._offset(t_us, float(u[0]) * a, float(u[1]) * a))
-        elif self._zero_left > 0:
+        elif self._zero_left > 0 or self._answer_every_step:
             out.append(self._zero(t_us, now_s))
         if self._obs_on:
             self._observe_step(t_us, a)

@@ -17,7 +17,8 @@ TORQUE_REPORT of that same sample; OFFSET_STATUS and ROSFLIGHT_STATUS at
   or PASS_THROUGH mode there is no attitude target to track: dropped and
   counted, so the watchdog's stale-target rule cuts.
 - HEARTBEAT: ROSflight's carries no armed flag; the armed state is
-  ROSFLIGHT_STATUS.armed (last seen).
+  ROSFLIGHT_STATUS.armed (last seen), and a change of it is passed on at
+  once as a Heartbeat.
 - OFFSET_STATUS: the firmware's own counters, kept for status (``fcu_offsets``).
 
 Out: TORQUE_OFFSET (the offset), HEARTBEAT, STATUSTEXT. ROSflight's streams
@@ -120,7 +121,10 @@ class RosflightMessages:
         out.append(Heartbeat(self.armed))
 
     def _status(self, m, s, out) -> None:
-        self.armed = bool(m.armed)
+        armed = bool(m.armed)
+        if armed != self.armed:  # an arm or disarm is news now, not at the next 1 Hz HEARTBEAT
+            self.armed = armed
+            out.append(Heartbeat(armed))
 
     def _offset_status(self, m, s, out) -> None:
         self.fcu_offsets = {"accepted": m.accepted, "clamped": m.clamped, "timed_out": m.timed_out,
