@@ -36,6 +36,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="[LABEL:]KEY=VALUE",
                    help="override: controller.<name>.<key>, scenario.<key...> (e.g. scenario.autopilot.roll_p), "
                         "or a daemon config key section.key; LABEL: prefix = that controller label only (repeatable)")
+    p.add_argument("--autopilot", default="python", choices=("python", "rosflight"),
+                   help="the vehicle's autopilot: python (sim_link's attitude PID, default) or rosflight "
+                        "(the ROSflight firmware in the loop; build it with sim_link/rosflight/build.sh); "
+                        "use one --out per autopilot")
     p.add_argument("--fault", action="append", default=[], metavar="TYPE:START_S:END_S[:k=v,...]",
                    help="sim_link link fault for every run (repeatable), e.g. latency:0:1e9:delay_ms=20")
     p.add_argument("--experiment", choices=("table", "adapt", "fail", "delay"), default="table",
@@ -68,7 +72,7 @@ def main(args: argparse.Namespace) -> int:
         variants = runner.make_variants(args.controllers, args.set)
         seeds = list(range(args.first_seed, args.first_seed + args.seeds))
         specs = runner.build_specs(args.scenario, variants, seeds, duration_s=args.duration,
-                                   warmup_s=warmup, faults=tuple(args.fault))
+                                   warmup_s=warmup, faults=tuple(args.fault), backend=args.autopilot)
         runner.scenario_table(args.scenario, {})  # fail fast on a bad scenario
         for v in variants:
             runner.scenario_table(args.scenario, v.scenario, v.pid_scale)

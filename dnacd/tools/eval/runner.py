@@ -58,6 +58,11 @@ EVAL_DAEMON_CONFIG: dict[str, dict] = {
     "log": {"level": "warning"},
 }
 
+# The daemon's link to the ROSflight firmware (sim_link --autopilot rosflight).
+ROSFLIGHT_LINK = {"dialect": "rosflight", "target_component": 250}
+ROSFLIGHT_STREAMS = {"attitude_hz": 400.0, "attitude_target_hz": 400.0, "actuator_control_target_hz": 400.0}
+BACKENDS = ("python", "rosflight")
+
 # Controllers with a background trainer, and the lockstep wait for it [s wall]
 # at a weight-apply deadline (the controller's default, 5 s, is exceeded on a
 # loaded 2-core machine by the worker's first cycle, which imports torch).
@@ -113,7 +118,9 @@ class Variant:
 @dataclass
 class RunSpec:
     """One run: scenario (name or path), variant, seed, sim duration [s] (None:
-    the scenario's), metric warm-up [s], sim link faults (``--fault`` strings)."""
+    the scenario's), metric warm-up [s], sim link faults (``--fault`` strings),
+    autopilot backend (``python``: sim_link's attitude PID; ``rosflight``: the
+    ROSflight firmware in the loop, sim_link --autopilot rosflight)."""
 
     scenario: str
     variant: Variant
@@ -121,6 +128,7 @@ class RunSpec:
     duration_s: float | None = None
     warmup_s: float = DEFAULT_WARMUP_S
     faults: tuple = ()
+    backend: str = "python"
 
     def key(self) -> str:
         """Stable hash of everything that determines the run's outcome."""
@@ -128,6 +136,8 @@ class RunSpec:
         if d["variant"]["pid_scale"] is None:
             del d["variant"]["pid_scale"]
         d["faults"] = list(self.faults)
+        if self.backend == "python":
+            del d["backend"]  # keys of the runs made before backends existed stay valid
         d["eval"] = [EVAL_DAEMON_CONFIG, TRAINER_TIMEOUT_S, LOCKSTEP_TIMEOUT_MS]  # the harness too
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -288,6 +298,10 @@ def daemon_table(spec: RunSpec, endpoint: str, socket_path: str) -> dict:
     v = spec.variant
     d = copy.deepcopy(EVAL_DAEMON_CONFIG)
     d["link"] = {"endpoint": endpoint}
+    if spec.backend == "rosflight":
+        # ROSflight: MAVLink 1 + its dialect, component 250, streams at its 400 Hz IMU rate.
+        d["link"].update(ROSFLIGHT_LINK)
+        d["streams"] = dict(ROSFLIGHT_STREAMS)
     d["control"] = {"socket_path": socket_path, "socket_mode": "0600"}
     d["controller"].update({"name": v.controller, "seed": int(spec.seed)})
     for sec, kv in v.daemon.items():
@@ -304,6 +318,8 @@ def daemon_table(spec: RunSpec, endpoint: str, socket_path: str) -> dict:
 
 def run_dir(out: str | Path, spec: RunSpec) -> Path:
     name = Path(spec.scenario).stem if spec.scenario.endswith(".toml") else spec.scenario
+    if spec.backend != "python":
+        name += f"@{spec.backend}"
     return Path(out) / "runs" / name / spec.variant.label / f"seed{spec.seed}"
 
 
@@ -390,6 +406,8 @@ def run_one(spec: RunSpec, out: str | Path, *, wall_timeout_s: float | None = No
                "--progress-s", "1e9"]
         for f in spec.faults:
             cmd += ["--fault", f]
+        if spec.backend != "python":
+            cmd += ["--autopilot", spec.backend]
         sim_err = open(rdir / "sim_link.stderr", "w")
         sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=sim_err, text=True, env=env)
         endpoint = _read_ready(sim, 60.0)
@@ -452,6 +470,7 @@ def run_one(spec: RunSpec, out: str | Path, *, wall_timeout_s: float | None = No
     rec = {
         "scenario": raw.get("name", spec.scenario), "controller": spec.variant.label,
         "controller_name": spec.variant.controller, "seed": spec.seed, "duration_s": duration,
+        "backend": spec.backend,
         "warmup_s": spec.warmup_s, **{k: v for k, v in m.items()},
         "lockstep_timeouts": summary.get("lockstep_timeouts"),
         "offsets_accepted": summary.get("offsets_accepted"), "ticks": summary.get("ticks"),
@@ -556,7 +575,9 @@ def run_campaign(specs: list[RunSpec], out: str | Path, *, jobs: int | None = No
 
 
 def build_specs(scenario: str, variants: list[Variant], seeds: list[int], *, duration_s: float | None = None,
-                warmup_s: float = DEFAULT_WARMUP_S, faults: tuple = ()) -> list[RunSpec]:
+                warmup_s: float = DEFAULT_WARMUP_S, faults: tuple = (), backend: str = "python") -> list[RunSpec]:
     """Every (variant, seed) of one scenario; seeds interleaved so partial
     campaigns already cover every controller."""
-    return [RunSpec(scenario, v, s, duration_s, warmup_s, tuple(faults)) for s in seeds for v in variants]
+    if backend not in BACKENDS:
+        raise EvalError(f"--autopilot {backend!r}: must be one of {', '.join(BACKENDS)}")
+    return [RunSpec(scenario, v, s, duration_s, warmup_s, tuple(faults), backend) for s in seeds for v in variants]
