@@ -1,54 +1,77 @@
-"""Controllers behind one contract (see base.py): none, mrac, dmrac, dnac.
+"""Controllers behind one contract (see base.py): none, mrac, dmrac, dnac and its ablations.
 
-Use :func:`make_controller` to build one by name from a parameter table (the
-``[controller.<name>]`` section of config.toml); unknown or bad keys raise
-``ValueError`` naming the key, the value and what is allowed.
+:data:`CONTROLLERS` is the one registry of controller names: each name's
+``[controller.<name>]`` parameter dataclass (declared in
+:mod:`dnacd.control.params`, from which dnacd.config builds its schema and
+docs). :func:`controller_params` validates a table into that dataclass;
+:func:`make_controller` builds the controller. Bad names, keys or values raise
+ConfigError (a ValueError) naming the key, the value and what is allowed.
+
+Importing this package loads no numpy: the implementations are imported by
+:func:`make_controller`, so the configuration can be checked without them.
 """
 
 from __future__ import annotations
 
-from dnacd.control.base import CommonParams, ControllerBase
-from dnacd.control.none import NoneController
+from dnacd.control.params import (
+    CommonParams,
+    DMRACParams,
+    DNACFeedbackParams,
+    DNACOuterParams,
+    DNACParams,
+    MRACParams,
+    NoneParams,
+)
+from dnacd.core.params import ConfigError, Params, parse_table
 
-__all__ = ["CommonParams", "ControllerBase", "make_controller", "CONTROLLER_NAMES"]
+__all__ = ["CONTROLLERS", "CONTROLLER_NAMES", "CommonParams", "controller_params", "make_controller"]
 
-# dnac_feedback: f_hat fixed at zero (only the -K e - K_s sgn(e) + x_d_dot terms);
-# dnac_outer: outer layer adapts, inner layers stay random (no trainer).
-CONTROLLER_NAMES = ("none", "mrac", "dmrac", "dnac", "dnac_feedback", "dnac_outer")
+# name -> its [controller.<name>] dataclass. dnac_feedback: f_hat fixed at zero
+# (only the -K e - K_s sgn(e) + x_d_dot terms); dnac_outer: outer layer adapts,
+# inner layers stay random (no trainer); both force their keys (Params.FIXED).
+CONTROLLERS: dict[str, type] = {
+    "none": NoneParams,
+    "mrac": MRACParams,
+    "dmrac": DMRACParams,
+    "dnac": DNACParams,
+    "dnac_feedback": DNACFeedbackParams,
+    "dnac_outer": DNACOuterParams,
+}
+CONTROLLER_NAMES = tuple(CONTROLLERS)
 
 
-def make_controller(name: str, params: dict | None = None, *, authority: float = 0.2,
-                    max_dt_s: float = 0.05, seed: int = 0, lockstep: bool = False) -> ControllerBase:
-    """Build the controller ``name`` with ``params`` (its own section's keys).
+def controller_params(name: str, params: dict | Params | None = None) -> Params:
+    """The validated parameters of controller ``name`` from its table (or as given)."""
+    cls = CONTROLLERS.get(name)
+    if cls is None:
+        raise ConfigError(f"controller name {name!r}: must be one of {', '.join(CONTROLLER_NAMES)}")
+    return parse_table(cls, params)
+
+
+def make_controller(name: str, params: dict | Params | None = None, *, authority: float = 0.2,
+                    max_dt_s: float = 0.05, seed: int = 0, lockstep: bool = False):
+    """Build the controller ``name`` with ``params`` (its own section's keys, or its dataclass).
 
     authority: output clamp [normalized torque]; max_dt_s: adaptation dt bound [s];
     seed: RNG seed for random inner weights; lockstep: True makes background
     training deterministic (the step at the apply deadline waits for the trainer).
     """
+    p = controller_params(name, params)
     common = CommonParams(authority=authority, max_dt_s=max_dt_s)
-    params = dict(params or {})
-    if name == "none":
-        if params:
-            raise ValueError(f"controller.none: unknown key(s) {sorted(params)}; 'none' takes no parameters")
-        return NoneController(common)
-    if name in ("dnac", "dnac_feedback", "dnac_outer"):
-        from dnacd.control.dnac import DNAC, DNACParams, params_from_dict
+    if isinstance(p, NoneParams):
+        from dnacd.control.none import NoneController
 
-        if name == "dnac_feedback":
-            params = {**params, "adapt_outer": False, "train_inner": False}
-        elif name == "dnac_outer":
-            params = {**params, "train_inner": False}
-        c = DNAC(params_from_dict(DNACParams, params, "dnac"), common, seed=seed, lockstep=lockstep)
+        return NoneController(common)
+    if isinstance(p, DNACParams):
+        from dnacd.control.dnac import DNAC
+
+        c = DNAC(p, common, seed=seed, lockstep=lockstep)
         c.name = name
         return c
-    if name == "mrac":
-        from dnacd.control.dnac import params_from_dict
-        from dnacd.control.mrac import MRAC, MRACParams
+    if isinstance(p, DMRACParams):
+        from dnacd.control.mrac import DMRAC
 
-        return MRAC(params_from_dict(MRACParams, params, "mrac"), common)
-    if name == "dmrac":
-        from dnacd.control.dnac import params_from_dict
-        from dnacd.control.mrac import DMRAC, DMRACParams
+        return DMRAC(p, common, seed=seed, lockstep=lockstep)
+    from dnacd.control.mrac import MRAC
 
-        return DMRAC(params_from_dict(DMRACParams, params, "dmrac"), common, seed=seed, lockstep=lockstep)
-    raise ValueError(f"controller name {name!r}: must be one of {', '.join(CONTROLLER_NAMES)}")
+    return MRAC(p, common)

@@ -41,28 +41,12 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
 
 import numpy as np
 
+from dnacd.control.params import CommonParams
 
-@dataclass(frozen=True)
-class CommonParams:
-    """Parameters every controller shares.
-
-    authority: output clamp per axis [normalized torque], 0 < authority <= 1.
-    max_dt_s: largest step [s] over which the adaptation is integrated.
-    """
-
-    authority: float = 0.2
-    max_dt_s: float = 0.05
-
-    def __post_init__(self) -> None:
-        if not (0.0 < self.authority <= 1.0):
-            raise ValueError(f"authority={self.authority!r}: must be in (0, 1]")
-        if not (0.0 < self.max_dt_s <= 1.0):
-            raise ValueError(f"max_dt_s={self.max_dt_s!r}: must be in (0, 1] s")
-
+__all__ = ["CommonParams", "ControllerBase"]
 
 _ZERO2 = np.zeros(2)
 

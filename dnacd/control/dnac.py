@@ -50,103 +50,15 @@ the inner-layer features completed").
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
 
 import numpy as np
 
 from dnacd.control.base import CommonParams, ControllerBase
 from dnacd.control.features import FeatureNet
-from dnacd.training.trainer import TRAIN_BACKENDS, InnerLayerTraining, TrainJob
+from dnacd.control.params import DNACParams
+from dnacd.training.trainer import InnerLayerTraining, TrainJob
 
-
-@dataclass(frozen=True)
-class DNACParams:
-    """DNAC parameters; defaults are the paper's Table I where it gives them.
-
-    K: feedback gain [1/s]. K_s: sign-term gain [rad/s]. g_hat: control
-    effectiveness [(rad/s) per normalized torque], diagonal (one value for both
-    axes). gamma_w: outer-layer learning gain Gamma_W. memory: replay buffer
-    size M [samples]. batch_size: S_b. epochs: N_e. lr: Adam learning rate.
-    beta: smooth-L1 beta [rad/s]. sizes/activations: Phi_hat. w_max: radius of
-    the projection ball for W_hat (Frobenius norm). adapt_outer: False freezes
-    W_hat at zero (f_hat = 0: "feedback only" ablation). train_inner: False
-    keeps the random inner layers ("outer layer only" ablation).
-    apply_delay_ms: FCU time from a full buffer to its weights taking effect.
-    trainer: "process" | "thread" | "inline". train_backend: "numpy" (default)
-    | "torch" (the reference; same cycle to within rounding). trainer_timeout_s: how long the
-    deadline step waits in lockstep before declaring the trainer hung.
-    outer_sign: +1 (the Lyapunov-consistent law). -1 flips the update law's
-    sign, i.e. the paper's printed e = x_d - x; it exists only so that a test
-    can show that sign diverges. Never use it in flight.
-    """
-
-    K: float = 10.0
-    K_s: float = 0.001
-    g_hat: float = 100.0
-    gamma_w: float = 10.0
-    memory: int = 100
-    batch_size: int = 20
-    epochs: int = 5
-    lr: float = 1e-3
-    beta: float = 1.0
-    sizes: tuple = (2, 3, 4, 8)
-    activations: tuple = ("tanh", "logsigmoid", "tanh")
-    w_max: float = 50.0
-    adapt_outer: bool = True
-    train_inner: bool = True
-    apply_delay_ms: float = 20.0
-    trainer: str = "process"
-    train_backend: str = "numpy"
-    trainer_timeout_s: float = 5.0
-    outer_sign: float = 1.0
-
-    def __post_init__(self) -> None:
-        if self.outer_sign not in (1.0, -1.0):
-            raise ValueError(f"dnac.outer_sign={self.outer_sign!r}: must be 1 or -1")
-        if self.train_backend not in TRAIN_BACKENDS:
-            raise ValueError(f"dnac.train_backend={self.train_backend!r}: must be one of {', '.join(TRAIN_BACKENDS)}")
-        checks = {
-            "K": self.K >= 0, "K_s": self.K_s >= 0, "g_hat": self.g_hat > 0,
-            "gamma_w": self.gamma_w >= 0, "memory": self.memory >= 1,
-            "batch_size": 1 <= self.batch_size <= self.memory,
-            "epochs": self.epochs >= 1, "lr": self.lr > 0, "beta": self.beta > 0,
-            "w_max": self.w_max > 0, "apply_delay_ms": self.apply_delay_ms >= 0,
-            "trainer_timeout_s": self.trainer_timeout_s > 0,
-        }
-        for k, ok in checks.items():
-            if not ok:
-                raise ValueError(f"dnac.{k}={getattr(self, k)!r} is out of range")
-        if self.memory % self.batch_size:
-            raise ValueError(f"dnac.memory={self.memory} must be a multiple of batch_size={self.batch_size}")
-        if tuple(self.sizes)[0] != 2:
-            raise ValueError(f"dnac.sizes={self.sizes!r}: the input is x = [roll, pitch], so sizes[0] must be 2")
-
-
-def params_from_dict(cls, d: dict, section: str):
-    """Build a frozen params dataclass from a config table, naming bad keys."""
-    known = {f.name: f for f in fields(cls)}
-    kw = {}
-    for k, v in d.items():
-        if k not in known:
-            raise ValueError(f"controller.{section}: unknown key {k!r}; allowed: {', '.join(sorted(known))}")
-        default = known[k].default
-        if isinstance(default, bool):
-            if not isinstance(v, bool):
-                raise ValueError(f"controller.{section}.{k}={v!r}: must be true or false")
-        elif isinstance(default, (int, float)) and not isinstance(default, bool):
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ValueError(f"controller.{section}.{k}={v!r}: must be a number")
-            if isinstance(default, int) and not isinstance(default, bool) and not float(v).is_integer():
-                raise ValueError(f"controller.{section}.{k}={v!r}: must be an integer")
-            v = type(default)(v)
-        elif isinstance(default, tuple):
-            if not isinstance(v, (list, tuple)):
-                raise ValueError(f"controller.{section}.{k}={v!r}: must be a list")
-            v = tuple(v)
-        elif isinstance(default, str) and not isinstance(v, str):
-            raise ValueError(f"controller.{section}.{k}={v!r}: must be a string")
-        kw[k] = v
-    return cls(**kw)
+__all__ = ["DNAC", "DNACParams"]
 
 
 def _sgn(v: float) -> float:

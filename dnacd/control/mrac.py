@@ -34,13 +34,15 @@ into the gain ``gamma`` (any b_hat > 0 keeps the sign of the law).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from dnacd.control.base import CommonParams, ControllerBase
 from dnacd.control.features import FeatureNet
-from dnacd.training.trainer import TRAIN_BACKENDS, InnerLayerTraining, TrainJob
+from dnacd.control.params import DMRACParams, MRACParams
+from dnacd.training.trainer import InnerLayerTraining, TrainJob
+
+__all__ = ["DMRAC", "DMRACParams", "MRAC", "MRACParams", "lyapunov_p"]
 
 
 def lyapunov_p(omega: float, zeta: float) -> np.ndarray:
@@ -54,60 +56,6 @@ def lyapunov_p(omega: float, zeta: float) -> np.ndarray:
     ])
     p11, p12, p22 = np.linalg.solve(m, np.array([-1.0, 0.0, -1.0]))
     return np.array([[p11, p12], [p12, p22]])
-
-
-@dataclass(frozen=True)
-class MRACParams:
-    """omega_rm: reference-model natural frequency [rad/s]; zeta_rm: its
-    damping; gamma: adaptation gain [normalized torque per (rad s) per unit
-    feature]; w_max: projection radius; rbf_n: RBF centres per axis on a grid
-    over [-rbf_range, rbf_range] rad (roll x pitch); rbf_width: Gaussian width
-    [rad]; rate_scale: z's rates are divided by this [rad/s] so the features
-    see O(1) inputs."""
-
-    omega_rm: float = 12.0
-    zeta_rm: float = 0.9
-    gamma: float = 2.0
-    w_max: float = 2.0
-    rbf_n: int = 3
-    rbf_range: float = 0.3
-    rbf_width: float = 0.15
-    rate_scale: float = 2.0
-
-    def __post_init__(self) -> None:
-        for k in ("omega_rm", "zeta_rm", "w_max", "rbf_width", "rate_scale"):
-            if not getattr(self, k) > 0:
-                raise ValueError(f"mrac.{k}={getattr(self, k)!r}: must be > 0")
-        if self.gamma < 0 or self.rbf_n < 1 or self.rbf_range < 0:
-            raise ValueError("mrac: gamma >= 0, rbf_n >= 1, rbf_range >= 0 required")
-
-
-@dataclass(frozen=True)
-class DMRACParams(MRACParams):
-    """MRAC's keys plus the DNN: sizes (input 4 = [roll, pitch, rates]),
-    activations, memory/batch_size/epochs/lr/beta (as DNAC), apply_delay_ms,
-    trainer, train_backend, trainer_timeout_s."""
-
-    sizes: tuple = (4, 8, 8, 8)
-    activations: tuple = ("tanh", "tanh", "tanh")
-    memory: int = 100
-    batch_size: int = 20
-    epochs: int = 5
-    lr: float = 1e-3
-    beta: float = 1.0
-    apply_delay_ms: float = 20.0
-    trainer: str = "process"
-    train_backend: str = "numpy"
-    trainer_timeout_s: float = 5.0
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.train_backend not in TRAIN_BACKENDS:
-            raise ValueError(f"dmrac.train_backend={self.train_backend!r}: must be one of {', '.join(TRAIN_BACKENDS)}")
-        if tuple(self.sizes)[0] != 4:
-            raise ValueError(f"dmrac.sizes={self.sizes!r}: input is [roll, pitch, roll_rate, pitch_rate], sizes[0] must be 4")
-        if self.memory % self.batch_size or self.batch_size < 1:
-            raise ValueError(f"dmrac.memory={self.memory} must be a multiple of batch_size={self.batch_size}")
 
 
 class _RefModelMRAC(ControllerBase):

@@ -167,7 +167,7 @@ def test_replay_buffer_holds_total_torque_times_g_hat_and_weights_swap_after_app
 
 
 def test_make_controller_names_bad_keys_and_values():
-    with pytest.raises(ValueError, match="unknown key 'gain'"):
+    with pytest.raises(ValueError, match="unknown key controller.dnac.gain"):
         make_controller("dnac", {"gain": 3})
     with pytest.raises(ValueError, match="K"):
         make_controller("dnac", {"K": "ten"})

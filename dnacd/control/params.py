@@ -1,0 +1,201 @@
+"""Every controller's parameters, declared once (units, ranges, docs).
+
+Contract: one frozen :class:`~dnacd.core.params.Params` dataclass per
+``[controller.<name>]`` table (the registry in :mod:`dnacd.control` maps each
+name to its class), plus :class:`ControllerSettings` (the ``[controller]``
+section) and :class:`CommonParams` (what every controller gets). Constructing
+one validates it (ConfigError, a ValueError, naming the key, the value and what
+is allowed); dnacd.config and the docs read the same declarations.
+
+No numpy here, so the configuration can be checked and documented without
+loading the controllers; the names that live with the implementations (the
+activations, the trainer modes and backends) are looked up when first used.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from dnacd.core.params import Params, param
+
+
+def _controller_names() -> tuple:
+    from dnacd.control import CONTROLLER_NAMES
+    return CONTROLLER_NAMES
+
+
+def _activations() -> tuple:
+    from dnacd.control.features import ACTIVATIONS
+    return ACTIVATIONS
+
+
+def _trainer_modes() -> tuple:
+    from dnacd.training.trainer import TRAINER_MODES
+    return TRAINER_MODES
+
+
+def _train_backends() -> tuple:
+    from dnacd.training.trainer import TRAIN_BACKENDS
+    return TRAIN_BACKENDS
+
+
+def _layer_sizes(sizes: tuple) -> str | None:
+    """(at least an input and one layer, each >= 1)"""
+    if len(sizes) < 2 or any(s < 1 for s in sizes):
+        return "need at least an input and one layer, all >= 1"
+    return None
+
+
+@dataclass(frozen=True)
+class CommonParams(Params):
+    """What every controller gets (the ``[controller]`` section's clamp and dt bound)."""
+
+    SECTION = "controller"
+
+    authority: float = param(0.2, unit="normalized torque", range=(0.0, 1.0), lo_open=True,
+                             doc="Largest added torque per axis dnacd ever sends.")
+    max_dt_s: float = param(0.05, unit="s", range=(0.0, 1.0), lo_open=True,
+                            doc="Largest FCU-time step over which the adaptation is integrated.")
+
+
+@dataclass(frozen=True)
+class ControllerSettings(CommonParams):
+    """The ``[controller]`` section: which controller, and how it is built."""
+
+    name: str = param("dnac", unit="", choices=_controller_names,
+                      doc="Controller that computes the added torque.")
+    seed: int = param(0, unit="1", range=(0, 2**31 - 1), doc="Seed of the random inner-layer weights.")
+    lockstep: bool = param(False, unit="",
+                           doc="Deterministic training (the step at a weight-apply deadline waits "
+                               "for the trainer); for simulation only.")
+
+    def common(self) -> CommonParams:
+        return CommonParams(authority=self.authority, max_dt_s=self.max_dt_s)
+
+
+@dataclass(frozen=True)
+class NoneParams(Params):
+    """``none``: zero added torque, the autopilot's PID alone (the baseline); no parameters."""
+
+    SECTION = "controller.none"
+
+
+@dataclass(frozen=True)
+class InnerTrainingParams(Params):
+    """The slow timescale's keys, shared by the controllers that retrain their
+    inner layers (dnac, dmrac). Subclasses declare sizes, activations and beta
+    (their units and defaults differ) and N_INPUTS (the network's input width)."""
+
+    N_INPUTS = 0
+
+    memory: int = param(100, unit="samples", range=(1, None), doc="Replay buffer size M (dnac: the paper's).")
+    batch_size: int = param(20, unit="samples", range=(1, None),
+                            doc="Batch size S_b; memory must be a multiple of it (dnac: the paper's).")
+    epochs: int = param(5, unit="epochs", range=(1, None), doc="Epochs N_e over each full buffer (dnac: the paper's).")
+    lr: float = param(1e-3, unit="1", range=(0.0, None), lo_open=True, doc="Adam learning rate (the paper is silent: Adam's default).")
+    apply_delay_ms: float = param(20.0, unit="ms", range=(0.0, None),
+                                  doc="FCU time from a full buffer to its weights taking effect.")
+    trainer: str = param("process", unit="", choices=_trainer_modes,
+                         doc="Where training runs: a worker process, a thread, or inline (tests).")
+    train_backend: str = param("numpy", unit="", choices=_train_backends,
+                               doc="Training implementation: numpy, or torch (the reference; same "
+                                   "cycle to within rounding).")
+    trainer_timeout_s: float = param(5.0, unit="s", range=(0.0, None), lo_open=True,
+                                     doc="Lockstep: how long the deadline step waits before "
+                                         "declaring the trainer hung.")
+
+    def check(self) -> None:
+        if self.batch_size > self.memory or self.memory % self.batch_size:
+            raise self.fail("memory", f"is not a multiple of batch_size={self.batch_size}")
+        sizes = tuple(self.sizes)
+        if sizes[0] != self.N_INPUTS:
+            raise self.fail("sizes", f"must start with the input width {self.N_INPUTS}")
+        if len(self.activations) != len(sizes) - 1:
+            raise self.fail("activations", f"needs {len(sizes) - 1} names, one per layer of sizes={sizes!r}")
+
+
+@dataclass(frozen=True)
+class DNACParams(InnerTrainingParams):
+    """``dnac``: the paper's Deep Nonlinear Adaptive Controller; defaults are its
+    Table I where it gives them (see dnacd/control/dnac.py for the laws)."""
+
+    SECTION = "controller.dnac"
+    N_INPUTS = 2  # x = [roll, pitch]
+
+    K: float = param(10.0, unit="1/s", range=(0.0, None), doc="Feedback gain K of -K e (paper).")
+    K_s: float = param(0.001, unit="rad/s", range=(0.0, None), doc="Sign-term gain K_s of -K_s sgn(e) (paper).")
+    g_hat: float = param(100.0, unit="(rad/s) per normalized torque", range=(0.0, None), lo_open=True,
+                         doc="Control effectiveness g_hat, diagonal: one value for both axes (paper; see below).")
+    gamma_w: float = param(10.0, unit="1/s^2", range=(0.0, None),
+                           doc="Outer-layer learning gain Gamma_W of W_hat += Gamma_W Phi e^T dt "
+                               "(paper; Phi is unitless, e in rad, W_hat in rad/s).")
+    beta: float = param(1.0, unit="rad/s", range=(0.0, None), lo_open=True,
+                        doc="Smooth-L1 beta of the inner-layer loss on x_dot (the paper is silent: torch's default).")
+    sizes: tuple = param((2, 3, 4, 8), unit="neurons", check=_layer_sizes,
+                         doc="Widths of Phi_hat's layers, input first; the input is x = [roll, pitch], 2 (paper).")
+    activations: tuple = param(("tanh", "logsigmoid", "tanh"), unit="", choices=_activations,
+                               doc="Activation of each layer of Phi_hat (paper; logsigmoid is PyTorch's LogSigmoid).")
+    w_max: float = param(50.0, unit="rad/s", range=(0.0, None), lo_open=True,
+                         doc="Radius of the projection ball ||W_hat||_F <= w_max.")
+    adapt_outer: bool = param(True, unit="",
+                              doc="False freezes W_hat at zero (f_hat = 0: the feedback-only ablation).")
+    train_inner: bool = param(True, unit="",
+                              doc="False keeps the random inner layers (the outer-layer-only ablation).")
+    outer_sign: float = param(1.0, unit="1", choices=(1.0, -1.0),
+                              doc="+1: the Lyapunov-consistent law. -1 flips it (the paper's printed "
+                                  "e = x_d - x), only so a test can show it diverges; never in flight.")
+
+
+@dataclass(frozen=True)
+class DNACFeedbackParams(DNACParams):
+    """``dnac_feedback``: DNAC with f_hat fixed at zero (only -K e - K_s sgn(e) + x_d_dot)."""
+
+    SECTION = "controller.dnac_feedback"
+    FIXED = {"adapt_outer": False, "train_inner": False}
+
+
+@dataclass(frozen=True)
+class DNACOuterParams(DNACParams):
+    """``dnac_outer``: DNAC whose outer layer adapts while the inner layers stay random (no trainer)."""
+
+    SECTION = "controller.dnac_outer"
+    FIXED = {"train_inner": False}
+
+
+@dataclass(frozen=True)
+class MRACParams(Params):
+    """``mrac``: model-reference adaptive control with fixed RBF features
+    (see dnacd/control/mrac.py)."""
+
+    SECTION = "controller.mrac"
+
+    omega_rm: float = param(12.0, unit="rad/s", range=(0.0, None), lo_open=True,
+                            doc="Reference-model natural frequency.")
+    zeta_rm: float = param(0.9, unit="1", range=(0.0, None), lo_open=True, doc="Reference-model damping ratio.")
+    gamma: float = param(2.0, unit="normalized torque per (rad s) per unit feature", range=(0.0, None),
+                         doc="Adaptation gain Gamma.")
+    w_max: float = param(2.0, unit="normalized torque", range=(0.0, None), lo_open=True,
+                         doc="Radius of the projection ball ||W||_F <= w_max.")
+    rbf_n: int = param(3, unit="centres per axis", range=(1, None),
+                       doc="RBF centres per axis on a grid over [-rbf_range, rbf_range] (roll x pitch).")
+    rbf_range: float = param(0.3, unit="rad", range=(0.0, None), doc="Half-width of the RBF grid.")
+    rbf_width: float = param(0.15, unit="rad", range=(0.0, None), lo_open=True, doc="Gaussian RBF width.")
+    rate_scale: float = param(2.0, unit="rad/s", range=(0.0, None), lo_open=True,
+                              doc="The state's rates are divided by this so the features see O(1) inputs.")
+
+
+@dataclass(frozen=True)
+class DMRACParams(MRACParams, InnerTrainingParams):
+    """``dmrac``: Deep MRAC, the MRAC law on retrained DNN features
+    (see dnacd/control/mrac.py)."""
+
+    SECTION = "controller.dmrac"
+    N_INPUTS = 4  # z = [roll, pitch, roll_rate, pitch_rate]
+
+    beta: float = param(1.0, unit="normalized torque", range=(0.0, None), lo_open=True,
+                        doc="Smooth-L1 beta of the inner-layer loss (on the adaptive element's estimate).")
+    sizes: tuple = param((4, 8, 8, 8), unit="neurons", check=_layer_sizes,
+                         doc="Widths of the DNN's layers, input first (the input is [roll, pitch, "
+                             "roll_rate, pitch_rate]: 4).")
+    activations: tuple = param(("tanh", "tanh", "tanh"), unit="", choices=_activations,
+                               doc="Activation of each layer of the DNN.")
