@@ -1,86 +1,52 @@
-"""dnacd's configuration: one declarative schema, one loader.
+"""dnacd's configuration: one schema, one loader, one override parser.
 
-Every key is declared once in :data:`SCHEMA` with its type, default, unit,
-range or choices and a one-line doc. From the schema come:
+Every key is declared once, as a :func:`~dnacd.core.params.param` field of the
+dataclass that uses it: :class:`LinkParams`, :class:`StreamsParams`,
+:class:`ControlParams`, :class:`LogParams` (here),
+:class:`~dnacd.control.params.ControllerSettings`,
+:class:`~dnacd.core.watchdog.TrainerParams`,
+:class:`~dnacd.core.watchdog.WatchdogParams`,
+:class:`~dnacd.telemetry.config.TelemetryConfig` (:data:`SECTIONS`), and each
+controller's ``[controller.<name>]`` dataclass from the registry
+:data:`dnacd.control.CONTROLLERS`. From those declarations come:
 
-- the embedded default (``config.toml`` at the repository root is generated
-  from it: ``python -m dnacd.config --toml > config.toml``; a test keeps the
-  two in sync, so :func:`load_config(None)` needs no file on disk);
-- the reference ``docs/config.md`` (``python -m dnacd.config --markdown``);
 - validation: :func:`load_config` raises :class:`ConfigError` naming the key,
-  the bad value and what is allowed, for unknown sections/keys, wrong types,
-  values out of range, bad endpoints and missing/bad signing key files.
-
-``[controller.<name>]`` tables are not checked here: they are passed verbatim
-to :func:`dnacd.control.make_controller`, which validates them (the daemon
-turns its ValueError into a ConfigError at start).
+  the bad value and what is allowed, for unknown sections/keys/controller
+  tables, wrong types, values out of range, bad endpoints and missing/bad
+  signing key files;
+- overrides: :func:`parse_override` turns ``section.key=VALUE`` (and
+  ``controller.<name>.<key>=VALUE``) text into a checked value, for the CLI's
+  ``--set``, the evaluation's ``--set`` and the benchmark's ``--variant``;
+- the generated files: ``config.toml`` (the embedded default, so
+  ``load_config(None)`` needs no file), ``docs/config.md`` and the controller
+  parameter tables in ``docs/controllers.md``: ``python -m dnacd.config
+  --write .`` rewrites all three, a test keeps them equal to the schema.
 """
 
 from __future__ import annotations
 
 import logging
-import math
 import os
 import sys
 import tomllib
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from pathlib import Path
+from typing import Any
 
+from dnacd.control import CONTROLLER_NAMES, CONTROLLERS
+from dnacd.control.params import ControllerSettings
+from dnacd.core.params import ConfigError, Key, Params, keys_of, param, parse_table
+from dnacd.core.watchdog import TrainerParams, WatchdogParams
 from dnacd.link.endpoint import EndpointError, parse_endpoint
+from dnacd.telemetry.config import TelemetryConfig
 from dnacd.tomlwrite import toml_value
+
+__all__ = ["COMMON_OVERRIDES", "Config", "ConfigError", "RETIRED", "SCHEMA", "SECTIONS", "load_config",
+           "parse_override", "parse_overrides", "read_section", "read_signing_key", "schema_key"]
 
 log = logging.getLogger(__name__)
 
 SERVICE_CONFIG_PATH = "/etc/dnacd/config.toml"
-
-
-class ConfigError(ValueError):
-    """A bad configuration; the message names the key, the value and what is allowed."""
-
-
-@dataclass(frozen=True)
-class Key:
-    """One configuration key.
-
-    type: bool | int | float | str; unit: "" if none; lo/hi: inclusive bounds
-    (lo_open: lower bound exclusive); choices: allowed values (str keys);
-    check: extra validator returning an error text or None.
-    """
-
-    section: str
-    name: str
-    type: type
-    default: Any
-    unit: str
-    doc: str
-    lo: float | None = None
-    hi: float | None = None
-    lo_open: bool = False
-    choices: tuple | None = None
-    check: Callable[[Any], str | None] | None = None
-
-    @property
-    def dotted(self) -> str:
-        return f"{self.section}.{self.name}"
-
-    def allowed(self) -> str:
-        """Human text of what is allowed (used in errors and docs)."""
-        if self.choices is not None:
-            return "one of " + ", ".join(repr(c) for c in self.choices)
-        parts = [self.type.__name__]
-        if self.lo is not None and self.hi is not None:
-            parts.append(f"{'(' if self.lo_open else '['}{_num(self.lo)}, {_num(self.hi)}]")
-        elif self.lo is not None:
-            parts.append(f"{'>' if self.lo_open else '>='} {_num(self.lo)}")
-        elif self.hi is not None:
-            parts.append(f"<= {_num(self.hi)}")
-        if self.check is not None and self.check.__doc__:
-            parts.append(self.check.__doc__.strip())
-        return " ".join(parts)
-
-
-def _num(v: float) -> str:
-    return str(int(v)) if float(v).is_integer() else repr(v)
 
 
 def _check_endpoint(v: str) -> str | None:
@@ -103,92 +69,119 @@ def _check_mode(v: str) -> str | None:
     return None
 
 
-# Must equal dnacd.control.CONTROLLER_NAMES (a test checks); spelled out here so
-# the config module does not import the controllers (numpy) to print its docs.
-_CONTROLLER_CHOICES = ("none", "mrac", "dmrac", "dnac", "dnac_feedback", "dnac_outer")
+_MAV_ID = (1, 255)
 
 
-def controller_names() -> tuple:
-    """The controller names dnacd.control knows now (the lead adds variants)."""
-    try:
-        from dnacd.control import CONTROLLER_NAMES
-        return tuple(CONTROLLER_NAMES)
-    except Exception:  # pragma: no cover - controllers package broken
-        return _CONTROLLER_CHOICES
+@dataclass(frozen=True)
+class LinkParams(Params):
+    """The ``[link]`` section: how dnacd reaches the autopilot."""
+
+    SECTION = "link"
+
+    endpoint: str = param("udpout:127.0.0.1:14560", unit="", check=_check_endpoint,
+                          doc="How to reach the autopilot: udpin:HOST:PORT, udpout:HOST:PORT or serial:DEVICE:BAUD.")
+    target_system: int = param(1, unit="MAVLink id", range=_MAV_ID,
+                               doc="MAVLink system id of the autopilot (the only one listened to).")
+    target_component: int = param(1, unit="MAVLink id", range=_MAV_ID,
+                                  doc="MAVLink component id of the autopilot (the only one listened to).")
+    source_system: int = param(1, unit="MAVLink id", range=_MAV_ID,
+                               doc="dnacd's own MAVLink system id (normally the vehicle's).")
+    source_component: int = param(191, unit="MAVLink id", range=_MAV_ID,
+                                  doc="dnacd's own MAVLink component id (191 = MAV_COMP_ID_ONBOARD_COMPUTER).")
+    group_mlx: int = param(0, unit="MAVLink id", range=(0, 255),
+                           doc="SET_ACTUATOR_CONTROL_TARGET group_mlx of the offsets.")
+    signing_key_file: str = param("", unit="",
+                                  doc="File with the MAVLink 2 signing key (32 raw bytes or 64 hex chars); "
+                                      "empty = no signing.")
+    signing_required: bool = param(False, unit="",
+                                   doc="Reject (and count) unsigned or badly signed incoming frames; needs "
+                                       "signing_key_file.")
+    signing_link_id: int = param(0, unit="MAVLink id", range=(0, 255),
+                                 doc="MAVLink 2 signing link id of dnacd's outgoing frames.")
+    reconnect_min_s: float = param(0.2, unit="s", range=(0.01, 60.0),
+                                   doc="First retry delay after a serial device is lost.")
+    reconnect_max_s: float = param(5.0, unit="s", range=(0.01, 600.0),
+                                   doc="Longest retry delay (the delay doubles up to this).")
+    peer_timeout_s: float = param(5.0, unit="s", range=(0.1, 3600.0),
+                                  doc="udpin: a peer not heard for this long is no longer sent to.")
+
+    def check(self) -> None:
+        if self.reconnect_min_s > self.reconnect_max_s:
+            raise self.fail("reconnect_min_s", f"is above link.reconnect_max_s={self.reconnect_max_s!r}; "
+                                               "allowed: min <= max")
+        if self.signing_required and not self.signing_key_file:
+            raise self.fail("signing_required", "needs link.signing_key_file; allowed: set "
+                                                "signing_key_file, or signing_required = false")
 
 
-K = Key
-SCHEMA: tuple[Key, ...] = (
-    # -- link ---------------------------------------------------------------
-    K("link", "endpoint", str, "udpout:127.0.0.1:14560", "",
-      "How to reach the autopilot: udpin:HOST:PORT, udpout:HOST:PORT or serial:DEVICE:BAUD.",
-      check=_check_endpoint),
-    K("link", "target_system", int, 1, "", "MAVLink system id of the autopilot (the only one listened to).", 1, 255),
-    K("link", "target_component", int, 1, "", "MAVLink component id of the autopilot (the only one listened to).", 1, 255),
-    K("link", "source_system", int, 1, "", "dnacd's own MAVLink system id (normally the vehicle's).", 1, 255),
-    K("link", "source_component", int, 191, "", "dnacd's own MAVLink component id (191 = MAV_COMP_ID_ONBOARD_COMPUTER).", 1, 255),
-    K("link", "group_mlx", int, 0, "", "SET_ACTUATOR_CONTROL_TARGET group_mlx of the offsets.", 0, 255),
-    K("link", "signing_key_file", str, "", "",
-      "File with the MAVLink 2 signing key (32 raw bytes or 64 hex chars); empty = no signing."),
-    K("link", "signing_required", bool, False, "",
-      "Reject (and count) unsigned or badly signed incoming frames; needs signing_key_file."),
-    K("link", "signing_link_id", int, 0, "", "MAVLink 2 signing link id of dnacd's outgoing frames.", 0, 255),
-    K("link", "reconnect_min_s", float, 0.2, "s", "First retry delay after a serial device is lost.", 0.01, 60.0),
-    K("link", "reconnect_max_s", float, 5.0, "s", "Longest retry delay (the delay doubles up to this).", 0.01, 600.0),
-    K("link", "peer_timeout_s", float, 5.0, "s", "udpin: a peer not heard for this long is no longer sent to.", 0.1, 3600.0),
-    # -- streams -----------------------------------------------------------
-    K("streams", "attitude_hz", float, 250.0, "Hz", "ATTITUDE rate requested (MAV_CMD_SET_MESSAGE_INTERVAL); 0 = do not request.", 0.0, 2000.0),
-    K("streams", "attitude_target_hz", float, 250.0, "Hz", "ATTITUDE_TARGET rate requested; 0 = do not request.", 0.0, 2000.0),
-    K("streams", "actuator_control_target_hz", float, 250.0, "Hz", "ACTUATOR_CONTROL_TARGET rate requested; 0 = do not request.", 0.0, 2000.0),
-    K("streams", "local_position_ned_hz", float, 50.0, "Hz", "LOCAL_POSITION_NED rate requested (telemetry only); 0 = do not request.", 0.0, 2000.0),
-    K("streams", "request_retry_s", float, 1.0, "s", "Resend an unacknowledged or refused stream-rate request after this long.", 0.05, 60.0),
-    # -- controller ----------------------------------------------------------
-    K("controller", "name", str, "dnac", "", "Controller that computes the added torque.", choices=_CONTROLLER_CHOICES),
-    K("controller", "authority", float, 0.2, "normalized torque", "Largest added torque per axis dnacd ever sends.", 0.0, 1.0, lo_open=True),
-    K("controller", "max_dt_s", float, 0.05, "s", "Largest FCU-time step over which the adaptation is integrated.", 0.0, 1.0, lo_open=True),
-    K("controller", "seed", int, 0, "", "Seed of the random inner-layer weights.", 0, 2**31 - 1),
-    K("controller", "lockstep", bool, False, "",
-      "Deterministic training (the step at a weight-apply deadline waits for the trainer); for simulation only."),
-    # -- trainer ------------------------------------------------------------
-    K("trainer", "hang_timeout_s", float, 10.0, "s", "A training cycle busy longer than this counts as a hung trainer (watchdog cut).", 0.1, 3600.0),
-    # -- watchdog ------------------------------------------------------------
-    K("watchdog", "attitude_timeout_ms", float, 50.0, "ms", "Cut when no ATTITUDE has arrived for this long (monotonic clock).", 1.0, 10000.0),
-    K("watchdog", "target_timeout_ms", float, 50.0, "ms", "Cut when the newest ATTITUDE_TARGET is this much older than the newest ATTITUDE (FCU clock).", 1.0, 10000.0),
-    K("watchdog", "torque_timeout_ms", float, 50.0, "ms", "Cut when the newest ACTUATOR_CONTROL_TARGET is this much older than the newest ATTITUDE (FCU clock).", 1.0, 10000.0),
-    K("watchdog", "heartbeat_timeout_s", float, 3.0, "s", "Cut when no autopilot HEARTBEAT has arrived for this long (monotonic clock).", 0.1, 60.0),
-    K("watchdog", "saturation_s", float, 2.0, "s", "Cut when an offset sits at the authority limit longer than this (FCU clock).", 0.01, 600.0),
-    K("watchdog", "tracking_error_deg", float, 25.0, "deg", "Tracking-error limit |x - x_d| per axis.", 0.1, 180.0),
-    K("watchdog", "tracking_error_s", float, 1.0, "s", "Cut when the tracking error exceeds its limit longer than this (FCU clock).", 0.0, 600.0),
-    K("watchdog", "step_budget_us", float, 2000.0, "us", "A control step (datagram in -> offset out) longer than this is an overrun.", 10.0, 1e6),
-    K("watchdog", "overrun_window", int, 50, "steps", "Overruns are counted over the last this-many steps.", 1, 100000),
-    K("watchdog", "overrun_limit", int, 10, "steps", "Cut when this many overruns fall within the window.", 1, 100000),
-    K("watchdog", "reboot_threshold_ms", float, 500.0, "ms", "FCU time going backwards by more than this is an autopilot reboot (less: a reordered sample, dropped).", 1.0, 1e7),
-    K("watchdog", "hold_s", float, 1.0, "s", "A cut cause must have cleared for this long (FCU clock) before re-engaging.", 0.0, 600.0),
-    K("watchdog", "ramp_s", float, 2.0, "s", "Authority ramps 0 -> 1 over this long after re-engaging (FCU clock).", 0.0, 600.0),
-    K("watchdog", "zero_offsets", int, 3, "frames", "Zero offsets sent after a cut, then nothing until re-engaged.", 1, 100),
-    # -- telemetry (read by dnacd.telemetry) ---------------------------------
-    K("telemetry", "mode", str, "off", "", "Live logging to rerun.", choices=("off", "spawn", "connect", "serve", "save")),
-    K("telemetry", "url", str, "rerun+http://127.0.0.1:9876/proxy", "", "mode=connect: the rerun viewer's gRPC URL."),
-    K("telemetry", "bind", str, "127.0.0.1", "", "mode=serve: address the gRPC and web servers bind."),
-    K("telemetry", "grpc_port", int, 9876, "", "mode=serve: gRPC port (0: pick a free one).", 0, 65535),
-    K("telemetry", "web_port", int, 9090, "", "mode=serve: web viewer port (0: pick a free one).", 0, 65535),
-    K("telemetry", "path", str, "dnacd.rrd", "", "mode=save: recording file."),
-    K("telemetry", "rate_hz", float, 10.0, "Hz", "Rate the sender flushes buffered samples to rerun (the viewer updates at this rate; each flush costs the telemetry worker a few ms of CPU, see docs/telemetry.md).", 0.1, 1000.0),
-    K("telemetry", "buffer_steps", int, 20000, "samples", "Ring size per telemetry stream.", 10, 10_000_000),
-    # -- control socket -------------------------------------------------------
-    K("control", "socket_path", str, "", "",
-      "Control socket; empty = $RUNTIME_DIRECTORY, /run/dnacd, $XDG_RUNTIME_DIR or /tmp/dnacd-<uid> (see dnacd.service.paths)."),
-    K("control", "socket_mode", str, "0660", "", "Permissions of the control socket.", check=_check_mode),
-    K("control", "allow_debug", bool, False, "",
-      "Accept the debug_stall command (blocks the event loop on purpose, to test the systemd watchdog); never in flight."),
-    # -- log ----------------------------------------------------------------
-    K("log", "level", str, "info", "", "Log level on stderr/journal.", choices=("debug", "info", "warning", "error", "critical")),
-)
+_RATE_HZ = (0.0, 2000.0)
 
-SECTIONS: tuple[str, ...] = tuple(dict.fromkeys(k.section for k in SCHEMA))
-_BY_DOTTED = {k.dotted: k for k in SCHEMA}
 
-# Overrides the CLI offers (flag name -> dotted key).
+@dataclass(frozen=True)
+class StreamsParams(Params):
+    """The ``[streams]`` section: the message rates dnacd asks the autopilot for."""
+
+    SECTION = "streams"
+
+    attitude_hz: float = param(250.0, unit="Hz", range=_RATE_HZ,
+                               doc="ATTITUDE rate requested (MAV_CMD_SET_MESSAGE_INTERVAL); 0 = do not request.")
+    attitude_target_hz: float = param(250.0, unit="Hz", range=_RATE_HZ,
+                                      doc="ATTITUDE_TARGET rate requested; 0 = do not request.")
+    actuator_control_target_hz: float = param(250.0, unit="Hz", range=_RATE_HZ,
+                                              doc="ACTUATOR_CONTROL_TARGET rate requested; 0 = do not request.")
+    local_position_ned_hz: float = param(50.0, unit="Hz", range=_RATE_HZ,
+                                         doc="LOCAL_POSITION_NED rate requested (telemetry only); 0 = do not request.")
+    request_retry_s: float = param(1.0, unit="s", range=(0.05, 60.0),
+                                   doc="Resend an unacknowledged or refused stream-rate request after this long.")
+
+
+@dataclass(frozen=True)
+class ControlParams(Params):
+    """The ``[control]`` section: the control socket."""
+
+    SECTION = "control"
+
+    socket_path: str = param("", unit="",
+                             doc="Control socket; empty = $RUNTIME_DIRECTORY, /run/dnacd, $XDG_RUNTIME_DIR or "
+                                 "/tmp/dnacd-<uid> (see dnacd.service.paths).")
+    socket_mode: str = param("0660", unit="", check=_check_mode, doc="Permissions of the control socket.")
+    allow_debug: bool = param(False, unit="",
+                              doc="Accept the debug_stall command (blocks the event loop on purpose, to test "
+                                  "the systemd watchdog); never in flight.")
+
+
+@dataclass(frozen=True)
+class LogParams(Params):
+    """The ``[log]`` section."""
+
+    SECTION = "log"
+
+    level: str = param("info", unit="", choices=("debug", "info", "warning", "error", "critical"),
+                       doc="Log level on stderr/journal.")
+
+
+# Section name -> its dataclass, in config.toml order.
+SECTIONS: dict[str, type] = {
+    "link": LinkParams,
+    "streams": StreamsParams,
+    "controller": ControllerSettings,
+    "trainer": TrainerParams,
+    "watchdog": WatchdogParams,
+    "telemetry": TelemetryConfig,
+    "control": ControlParams,
+    "log": LogParams,
+}
+
+# Every section key (the [controller.<name>] tables' keys: controller_keys()).
+SCHEMA: tuple[Key, ...] = tuple(k for sec, cls in SECTIONS.items() for k in keys_of(cls, sec))
+
+# Keys that older releases accepted: ignored with a warning, never an error.
+RETIRED = {
+    "watchdog.check_hz": "the staleness check now runs at each watchdog deadline instead of at a fixed rate",
+}
+
+# Overrides the CLI offers as their own flags (flag name -> dotted key); any
+# other key: --set SECTION.KEY=VALUE.
 COMMON_OVERRIDES = {
     "endpoint": "link.endpoint",
     "controller": "controller.name",
@@ -198,88 +191,96 @@ COMMON_OVERRIDES = {
 }
 
 
-class Section(dict):
-    """A section's keys; also readable as attributes (``cfg.link.endpoint``)."""
+def controller_keys(name: str) -> dict[str, Key]:
+    """The keys of the ``[controller.<name>]`` table (ConfigError for an unknown name)."""
+    cls = CONTROLLERS.get(name)
+    if cls is None:
+        raise ConfigError(f"unknown table [controller.{name}]; allowed: one of {', '.join(CONTROLLER_NAMES)}")
+    return {k.name: k for k in keys_of(cls)}
 
-    def __getattr__(self, name: str) -> Any:
-        try:
-            return self[name]
-        except KeyError:
-            raise AttributeError(name) from None
+
+def _section_keys(section: str) -> dict[str, Key]:
+    if section.startswith("controller."):
+        return controller_keys(section.split(".", 1)[1])
+    cls = SECTIONS.get(section)
+    if cls is None:
+        raise ConfigError(f"unknown section [{section}]; allowed: {', '.join(SECTIONS)}")
+    return {k.name: k for k in keys_of(cls)}
+
+
+def schema_key(dotted: str) -> Key:
+    """The Key named ``section.key`` or ``controller.<name>.<key>``; ConfigError naming what exists."""
+    section, dot, name = dotted.rpartition(".")
+    if not dot or not section:
+        raise ConfigError(f"{dotted!r}: expected section.key or controller.<name>.<key>; "
+                          f"sections: {', '.join(SECTIONS)}")
+    keys = _section_keys(section)
+    if name not in keys:
+        raise ConfigError(f"unknown key {dotted}; allowed keys in [{section}]: "
+                          f"{', '.join(keys) or '(none: it takes no keys)'}")
+    return keys[name]
+
+
+def parse_override(item: str) -> tuple[str, Any]:
+    """``section.key=VALUE`` (or ``controller.<name>.<key>=VALUE``) -> (dotted key, checked value).
+
+    VALUE is a TOML value (``30``, ``true``, ``[2, 3]``, ``"x"``) or, for a
+    string key, the bare text. Raises ConfigError naming the key, the value and
+    what is allowed (the same checks as a config file).
+    """
+    dotted, eq, text = item.partition("=")
+    dotted = dotted.strip()
+    if not eq or not dotted:
+        raise ConfigError(f"override {item!r}: expected section.key=VALUE")
+    return dotted, schema_key(dotted).parse_text(text.strip())
+
+
+def parse_overrides(items) -> dict[str, Any]:
+    """Several ``section.key=VALUE`` texts -> {dotted key: value} (later ones win)."""
+    return dict(parse_override(i) for i in items or ())
 
 
 @dataclass
 class Config:
-    """A validated configuration.
+    """A validated configuration: one frozen dataclass per section.
 
-    sections: {section: Section(key -> value)} for every schema key;
-    controller_params: {controller name: its [controller.<name>] table};
-    signing_key: the 32-byte key read from link.signing_key_file, or None
-    (kept out of repr so it is never logged); source: where it came from.
+    controller_params: {controller name: its [controller.<name>] table as given
+    (checked values)}; controllers: the same tables as their validated
+    dataclasses; signing_key: the 32-byte key read from link.signing_key_file,
+    or None (kept out of repr so it is never logged); source: where it came from.
     """
 
-    sections: dict[str, Section]
+    link: LinkParams = field(default_factory=LinkParams)
+    streams: StreamsParams = field(default_factory=StreamsParams)
+    controller: ControllerSettings = field(default_factory=ControllerSettings)
+    trainer: TrainerParams = field(default_factory=TrainerParams)
+    watchdog: WatchdogParams = field(default_factory=WatchdogParams)
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    control: ControlParams = field(default_factory=ControlParams)
+    log: LogParams = field(default_factory=LogParams)
     controller_params: dict[str, dict] = field(default_factory=dict)
+    controllers: dict[str, Params] = field(default_factory=dict, repr=False)
     signing_key: bytes | None = field(default=None, repr=False)
     source: str = "<defaults>"
 
-    def __getattr__(self, name: str) -> Section:
-        secs = self.__dict__.get("sections", {})
-        if name in secs:
-            return secs[name]
-        raise AttributeError(name)
+    @property
+    def sections(self) -> dict[str, Params]:
+        return {s: getattr(self, s) for s in SECTIONS}
 
     def get(self, dotted: str) -> Any:
         sec, key = dotted.split(".", 1)
-        return self.sections[sec][key]
+        return getattr(getattr(self, sec), key)
 
     def params_for(self, name: str | None = None) -> dict:
         """The [controller.<name>] table for the selected (or given) controller."""
-        return dict(self.controller_params.get(name or self.sections["controller"]["name"], {}))
+        return dict(self.controller_params.get(name or self.controller.name, {}))
 
     def to_dict(self) -> dict:
         """Plain dict (for status/debug); the signing key is never included."""
-        d = {s: dict(v) for s, v in self.sections.items()}
+        d = {s: v.as_dict() for s, v in self.sections.items()}
         for n, p in self.controller_params.items():
             d["controller"][n] = dict(p)
         return d
-
-
-def _coerce(key: Key, value: Any, where: str) -> Any:
-    """Type-check one value (ints are accepted for floats); raise ConfigError."""
-    def bad(why: str) -> ConfigError:
-        return ConfigError(f"{where}: {key.dotted} = {value!r} {why}; allowed: {key.allowed()}")
-
-    if key.type is bool:
-        if not isinstance(value, bool):
-            raise bad("is not a boolean (true/false)")
-        return value
-    if key.type is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise bad(f"is a {type(value).__name__}, not an integer")
-    elif key.type is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise bad(f"is a {type(value).__name__}, not a number")
-        value = float(value)
-        if not math.isfinite(value):
-            raise bad("is not finite")
-    elif key.type is str:
-        if not isinstance(value, str):
-            raise bad(f"is a {type(value).__name__}, not a string")
-    if key.choices is not None:
-        choices = controller_names() if key.dotted == "controller.name" else key.choices
-        if value not in choices:
-            raise ConfigError(f"{where}: {key.dotted} = {value!r} is not allowed; "
-                              f"allowed: one of {', '.join(repr(c) for c in choices)}")
-    if key.lo is not None and (value < key.lo or (key.lo_open and value == key.lo)):
-        raise bad("is out of range")
-    if key.hi is not None and value > key.hi:
-        raise bad("is out of range")
-    if key.check is not None:
-        err = key.check(value)
-        if err:
-            raise bad(f"is invalid ({err})")
-    return value
 
 
 def read_signing_key(path: str) -> bytes:
@@ -305,43 +306,48 @@ def read_signing_key(path: str) -> bytes:
                       "nor 64 hex characters; allowed: 32 raw bytes or 64 hex characters")
 
 
-# Keys that older releases accepted: ignored with a warning, never an error.
-RETIRED = {
-    "watchdog.check_hz": "the staleness check now runs at each watchdog deadline instead of at a fixed rate",
-}
-
-
-def _merge_table(raw: dict, values: dict[str, dict], ctrl: dict[str, dict], where: str) -> None:
+def _checked(raw: Any, where: str, values: dict[str, dict], ctrl: dict[str, dict]) -> None:
+    """Check every key of a raw table ({section: {key: value}}) and merge its
+    checked values into values (sections) and ctrl (controller tables)."""
     if not isinstance(raw, dict):
         raise ConfigError(f"{where}: the configuration must be a table of sections")
     for sec, table in raw.items():
         if sec not in SECTIONS:
             raise ConfigError(f"{where}: unknown section [{sec}]; allowed: {', '.join(SECTIONS)}")
         if not isinstance(table, dict):
-            raise ConfigError(f"{where}: [{sec}] = {table!r} is not a table")
+            raise ConfigError(f"{where}: [{sec}]={table!r} is not a table")
         for name, value in table.items():
+            dotted = f"{sec}.{name}"
             if sec == "controller" and isinstance(value, dict):
-                names = controller_names()
-                if name not in names:
-                    raise ConfigError(f"{where}: unknown table [controller.{name}]; "
-                                      f"allowed: one of {', '.join(names)}")
-                ctrl.setdefault(name, {}).update(value)
+                try:
+                    keys = controller_keys(name)
+                except ConfigError as e:
+                    raise ConfigError(f"{where}: {e}") from None
+                into = ctrl.setdefault(name, {})
+                for k, v in value.items():
+                    into[k] = _check_value(keys, f"controller.{name}", k, v, where)
                 continue
-            key = _BY_DOTTED.get(f"{sec}.{name}")
-            if key is None and f"{sec}.{name}" in RETIRED:
+            if dotted in RETIRED:
                 # A config written for an older dnacd must still fly: say so, ignore it.
-                log.warning("%s: %s.%s is no longer used (%s); remove it", where, sec, name,
-                            RETIRED[f"{sec}.{name}"])
+                log.warning("%s: %s is no longer used (%s); remove it", where, dotted, RETIRED[dotted])
                 continue
-            if key is None:
-                allowed = ", ".join(k.name for k in SCHEMA if k.section == sec)
-                raise ConfigError(f"{where}: unknown key {sec}.{name} = {value!r}; "
-                                  f"allowed keys in [{sec}]: {allowed}")
-            values[sec][name] = _coerce(key, value, where)
+            values[sec][name] = _check_value(_section_keys(sec), sec, name, value, where)
 
 
-def _overrides_table(overrides: dict) -> dict:
-    """{"link.endpoint": v} or {"link": {"endpoint": v}} -> nested table; None values skipped."""
+def _check_value(keys: dict[str, Key], section: str, name: str, value: Any, where: str) -> Any:
+    key = keys.get(name)
+    if key is None:
+        raise ConfigError(f"{where}: unknown key {section}.{name}={value!r}; allowed keys in [{section}]: "
+                          f"{', '.join(keys) or '(none: it takes no keys)'}")
+    try:
+        return key.coerce(value)
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
+
+
+def _nested(overrides: dict) -> dict:
+    """{"link.endpoint": v}, {"controller.dnac.K": v} or {"link": {"endpoint": v}} -> nested table;
+    None values skipped (an unset CLI flag)."""
     out: dict[str, dict] = {}
     for k, v in (overrides or {}).items():
         if v is None:
@@ -349,123 +355,184 @@ def _overrides_table(overrides: dict) -> dict:
         if isinstance(v, dict) and "." not in k:
             out.setdefault(k, {}).update(v)
             continue
-        if "." not in k:
-            raise ConfigError(f"override {k!r} = {v!r}: expected 'section.key'; "
-                              f"allowed: {', '.join(_BY_DOTTED)}")
-        sec, name = k.split(".", 1)
-        out.setdefault(sec, {})[name] = v
+        parts = k.split(".")
+        if len(parts) not in (2, 3) or (len(parts) == 3 and parts[0] != "controller"):
+            raise ConfigError(f"override {k!r}={v!r}: expected section.key or controller.<name>.<key>; "
+                              f"sections: {', '.join(SECTIONS)}")
+        t = out.setdefault(parts[0], {})
+        if len(parts) == 3:
+            t = t.setdefault(parts[1], {})
+        t[parts[-1]] = v
     return out
 
 
-def defaults() -> dict[str, Section]:
-    """Every schema key at its default."""
-    out: dict[str, Section] = {s: Section() for s in SECTIONS}
-    for k in SCHEMA:
-        out[k.section][k.name] = k.default
-    return out
+def _read_toml(source: str) -> dict:
+    try:
+        with open(source, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"config file {source!r} does not exist") from None
+    except OSError as e:
+        raise ConfigError(f"config file {source!r}: cannot read it ({e.strerror or e})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"config file {source!r} is not valid TOML: {e}") from None
+
+
+def read_section(path: str | os.PathLike | None, section: str) -> Params:
+    """One section of a config file, validated alone (so a client such as
+    ``dnacd status`` can find the control socket even when another section
+    would stop the daemon). None: the embedded default."""
+    cls = SECTIONS[section]
+    if path is None:
+        return cls()
+    source = os.fspath(path)
+    raw = _read_toml(source)
+    table = raw.get(section, {}) if isinstance(raw, dict) else {}
+    values: dict[str, dict] = {s: {} for s in SECTIONS}
+    _checked({section: table}, source, values, {})
+    return parse_table(cls, values[section], source)
 
 
 def load_config(path: str | os.PathLike | None = None, overrides: dict | None = None) -> Config:
     """Load and validate a configuration.
 
     path: a TOML file, or None for the embedded default (== config.toml at the
-    repository root). overrides: dotted keys (``{"link.endpoint": "..."}``) or
+    repository root). overrides: dotted keys (``{"link.endpoint": "..."}``,
+    ``{"controller.dnac.K": 3.0}``, e.g. from :func:`parse_overrides`) or
     section tables, applied after the file (None values ignored). Reads the
     signing key file if one is named. Raises ConfigError on any mistake.
     """
-    values = defaults()
+    values: dict[str, dict] = {s: {} for s in SECTIONS}
     ctrl: dict[str, dict] = {}
     source = "<defaults>"
     if path is not None:
         source = os.fspath(path)
-        try:
-            with open(source, "rb") as f:
-                raw = tomllib.load(f)
-        except FileNotFoundError:
-            raise ConfigError(f"config file {source!r} does not exist") from None
-        except OSError as e:
-            raise ConfigError(f"config file {source!r}: cannot read it ({e.strerror or e})") from None
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(f"config file {source!r} is not valid TOML: {e}") from None
-        _merge_table(raw, values, ctrl, source)
-    _merge_table(_overrides_table(overrides or {}), values, ctrl, "override")
-    link = values["link"]
-    if link["reconnect_min_s"] > link["reconnect_max_s"]:
-        raise ConfigError(f"{source}: link.reconnect_min_s = {link['reconnect_min_s']!r} is above "
-                          f"link.reconnect_max_s = {link['reconnect_max_s']!r}; allowed: min <= max")
-    wd = values["watchdog"]
-    if wd["overrun_limit"] > wd["overrun_window"]:
-        raise ConfigError(f"{source}: watchdog.overrun_limit = {wd['overrun_limit']!r} exceeds "
-                          f"watchdog.overrun_window = {wd['overrun_window']!r}; allowed: limit <= window")
-    key = None
-    if link["signing_key_file"]:
-        key = read_signing_key(link["signing_key_file"])
-    elif link["signing_required"]:
-        raise ConfigError(f"{source}: link.signing_required = true needs link.signing_key_file; "
-                          "allowed: set signing_key_file, or signing_required = false")
-    return Config(sections=values, controller_params=ctrl, signing_key=key, source=source)
+        _checked(_read_toml(source), source, values, ctrl)
+    _checked(_nested(overrides or {}), "override", values, ctrl)
+    sections = {s: parse_table(cls, values[s], source) for s, cls in SECTIONS.items()}
+    controllers = {name: parse_table(CONTROLLERS[name], table, source) for name, table in ctrl.items()}
+    link = sections["link"]
+    key = read_signing_key(link.signing_key_file) if link.signing_key_file else None
+    return Config(**sections, controller_params=ctrl, controllers=controllers, signing_key=key, source=source)
 
 
 # -- generated files ----------------------------------------------------------
 
+CONTROLLER_TABLE_BEGIN = "<!-- BEGIN controller parameters: generated by python -m dnacd.config --write . -->"
+CONTROLLER_TABLE_END = "<!-- END controller parameters -->"
+
+
+def _unit(k: Key) -> str:
+    return f" [{k.unit}]" if k.unit else ""
+
+
 def render_toml() -> str:
     """config.toml: every key at its default, with its doc, unit and range as comments."""
     lines = ["# dnacd configuration: the embedded default (the vehicle is sim_link on UDP localhost).",
-             "# Generated from dnacd/config.py: python -m dnacd.config --toml > config.toml",
+             "# Generated from the schema (dnacd/config.py): python -m dnacd.config --write .",
              "# The service reads /etc/dnacd/config.toml; reference: docs/config.md.",
-             "# Controller parameters go in [controller.<name>] tables, e.g. [controller.dnac].",
+             "# Controller parameters go in [controller.<name>] tables, e.g. [controller.dnac];",
+             "# their keys: docs/controllers.md.",
              ""]
-    for sec in SECTIONS:
+    for sec, cls in SECTIONS.items():
         lines.append(f"[{sec}]")
-        for k in SCHEMA:
-            if k.section != sec:
-                continue
-            unit = f" [{k.unit}]" if k.unit else ""
-            lines.append(f"# {k.doc}{unit} Allowed: {k.allowed()}.")
+        for k in keys_of(cls, sec):
+            lines.append(f"# {k.doc}{_unit(k)} Allowed: {k.allowed()}.")
             lines.append(f"{k.name} = {toml_value(k.default)}")
         lines.append("")
     return "\n".join(lines)
 
 
+def _table(keys) -> list[str]:
+    out = ["| key | type | default | unit | allowed | meaning |", "|---|---|---|---|---|---|"]
+    for k in keys:
+        cells = [f"`{k.name}`", "list" if k.type is tuple else k.type.__name__, f"`{toml_value(k.default)}`",
+                 k.unit, k.allowed(), k.doc]
+        out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    return out
+
+
 def render_markdown() -> str:
     """docs/config.md: the reference table of every key."""
     out = ["# dnacd configuration reference", "",
-           "Generated from the schema in `dnacd/config.py` by `python -m dnacd.config --markdown > docs/config.md`",
-           "(a test fails when this file is out of date). The embedded default is `config.toml` at the",
-           "repository root (`python -m dnacd.config --toml`); the systemd service reads `/etc/dnacd/config.toml`.",
-           "A bad or unknown key stops dnacd at start with a message naming the key, the value and what is allowed.",
+           "Generated from the schema (the parameter dataclasses, assembled in `dnacd/config.py`) by",
+           "`python -m dnacd.config --write .` (a test fails when this file is out of date). The embedded",
+           "default is `config.toml` at the repository root (`python -m dnacd.config --toml`); the systemd",
+           "service reads `/etc/dnacd/config.toml`. A bad or unknown key stops dnacd at start with a message",
+           "naming the key, the value and what is allowed.",
            "Keys of older releases that are no longer used are ignored with a warning: "
            + "; ".join(f"`{k}` ({why})" for k, why in RETIRED.items()) + ".",
            "",
-           "Command-line overrides (`dnacd run`): " + ", ".join(f"`--{f.replace('_', '-')}` -> `{d}`"
-                                                           for f, d in COMMON_OVERRIDES.items()) + ".",
+           "Command-line overrides (`dnacd run`, `dnacd start`): "
+           + ", ".join(f"`--{f.replace('_', '-')}` -> `{d}`" for f, d in COMMON_OVERRIDES.items())
+           + "; any other key with `--set SECTION.KEY=VALUE` (repeatable; `controller.<name>.<key>=VALUE`",
+           "for a controller's table). VALUE is a TOML value or, for a string key, the bare text; it is",
+           "checked like the file (`dnacd.config.parse_override`, the parser the evaluation's `--set` and",
+           "the benchmark's `--variant` use too).",
            "",
-           "`[controller.<name>]` tables (for example `[controller.dnac]`) are passed to the controller",
-           "(`dnacd.control.make_controller`), which names any bad key; see the controller documentation.",
+           "`[controller.<name>]` tables (for example `[controller.dnac]`) hold the controller's own",
+           "parameters, checked the same way; their keys, units and ranges are in",
+           "[docs/controllers.md](controllers.md#parameters).",
            "",
            "Signing key file (`link.signing_key_file`): exactly 32 raw bytes, or 64 hexadecimal characters",
            "(whitespace around them ignored). Make it readable by the dnacd user only (chmod 0600). The key",
            "never appears in the configuration, the logs or the status document.",
            ""]
-    for sec in SECTIONS:
-        out += [f"## [{sec}]", "", "| key | type | default | unit | allowed | meaning |", "|---|---|---|---|---|---|"]
-        for k in SCHEMA:
-            if k.section == sec:
-                allowed = k.allowed().replace("|", "\\|")
-                out.append(f"| `{k.name}` | {k.type.__name__} | `{toml_value(k.default)}` | {k.unit} "
-                           f"| {allowed} | {k.doc} |")
-        out.append("")
+    for sec, cls in SECTIONS.items():
+        out += [f"## [{sec}]", "", *_table(keys_of(cls, sec)), ""]
     return "\n".join(out)
 
 
+def render_controller_tables() -> str:
+    """The controller parameter tables of docs/controllers.md (between the markers)."""
+    out = [CONTROLLER_TABLE_BEGIN, ""]
+    for name, cls in CONTROLLERS.items():
+        doc = " ".join((cls.__doc__ or "").split())
+        out += [f"### `[controller.{name}]`", "", doc, ""]
+        keys = keys_of(cls)
+        if cls.FIXED:  # an ablation: its base controller's keys, some forced
+            base = next(n for n, c in CONTROLLERS.items() if c is not cls and issubclass(cls, c))
+            forced = ", ".join(f"`{k} = {toml_value(v)}`" for k, v in cls.FIXED.items())
+            out += [f"The keys of `[controller.{base}]`; forced whatever the table says: {forced}.", ""]
+        elif keys:
+            out += [*_table(keys), ""]
+        else:
+            out += ["No keys.", ""]
+    out.append(CONTROLLER_TABLE_END)
+    return "\n".join(out)
+
+
+def splice_controller_tables(text: str) -> str:
+    """docs/controllers.md with its generated block replaced by the schema's."""
+    try:
+        head, rest = text.split(CONTROLLER_TABLE_BEGIN, 1)
+        _, tail = rest.split(CONTROLLER_TABLE_END, 1)
+    except ValueError:
+        raise ConfigError("docs/controllers.md has no generated block (its BEGIN/END markers)") from None
+    return head + render_controller_tables() + tail
+
+
+def write_generated(root: str | os.PathLike) -> list[str]:
+    """Rewrite config.toml, docs/config.md and the block in docs/controllers.md under root."""
+    root = Path(root)
+    files = {root / "config.toml": render_toml(), root / "docs" / "config.md": render_markdown()}
+    ctl = root / "docs" / "controllers.md"
+    files[ctl] = splice_controller_tables(ctl.read_text())
+    for p, text in files.items():
+        p.write_text(text)
+    return [str(p) for p in files]
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m dnacd.config --toml|--markdown|--check FILE``."""
+    """``python -m dnacd.config --toml | --markdown | --controllers | --write ROOT | --check FILE``."""
     argv = sys.argv[1:] if argv is None else argv
-    if argv == ["--toml"]:
-        sys.stdout.write(render_toml())
+    render = {"--toml": render_toml, "--markdown": render_markdown, "--controllers": render_controller_tables}
+    if len(argv) == 1 and argv[0] in render:
+        sys.stdout.write(render[argv[0]]())
         return 0
-    if argv == ["--markdown"]:
-        sys.stdout.write(render_markdown())
+    if len(argv) == 2 and argv[0] == "--write":
+        for p in write_generated(argv[1]):
+            print(f"wrote {p}")
         return 0
     if len(argv) == 2 and argv[0] == "--check":
         try:
@@ -475,7 +542,8 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         print(f"{argv[1]}: ok")
         return 0
-    print("usage: python -m dnacd.config --toml | --markdown | --check FILE", file=sys.stderr)
+    print("usage: python -m dnacd.config --toml | --markdown | --controllers | --write ROOT | --check FILE",
+          file=sys.stderr)
     return 2
 
 

@@ -22,7 +22,10 @@ see docs/watchdog.md for each one's rule and how it clears.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+
+from dnacd.core.params import Params, param, parse_table
 
 REASONS = (
     "operator",          # an operator asked (CLI / control socket); clears on resume
@@ -47,30 +50,76 @@ _DEG = 0.017453292519943295
 
 
 @dataclass(frozen=True)
-class WatchdogParams:
-    """Thresholds; names carry units (see dnacd/config.py [watchdog])."""
+class TrainerParams(Params):
+    """The ``[trainer]`` section: how the watchdog judges the background trainer."""
 
-    attitude_timeout_ms: float = 50.0
-    target_timeout_ms: float = 50.0
-    torque_timeout_ms: float = 50.0
-    heartbeat_timeout_s: float = 3.0
-    saturation_s: float = 2.0
-    tracking_error_deg: float = 25.0
-    tracking_error_s: float = 1.0
-    step_budget_us: float = 2000.0
-    overrun_window: int = 50
-    overrun_limit: int = 10
-    hold_s: float = 1.0
-    ramp_s: float = 2.0
-    hang_timeout_s: float = 10.0
+    SECTION = "trainer"
+
+    hang_timeout_s: float = param(10.0, unit="s", range=(0.1, 3600.0),
+                                  doc="A training cycle busy longer than this counts as a hung trainer "
+                                      "(watchdog cut).")
+
+
+@dataclass(frozen=True)
+class WatchdogParams(Params):
+    """The ``[watchdog]`` section: the thresholds of the cut rules (docs/watchdog.md).
+
+    reboot_threshold_ms and zero_offsets are read by the daemon (VehicleState,
+    the zeros it sends on a cut); hang_timeout_s is not a [watchdog] key: it
+    comes from [trainer] (:meth:`from_config`).
+    """
+
+    SECTION = "watchdog"
+
+    attitude_timeout_ms: float = param(50.0, unit="ms", range=(1.0, 10000.0),
+                                       doc="Cut when no ATTITUDE has arrived for this long (monotonic clock).")
+    target_timeout_ms: float = param(50.0, unit="ms", range=(1.0, 10000.0),
+                                     doc="Cut when the newest ATTITUDE_TARGET is this much older than the "
+                                         "newest ATTITUDE (FCU clock).")
+    torque_timeout_ms: float = param(50.0, unit="ms", range=(1.0, 10000.0),
+                                     doc="Cut when the newest ACTUATOR_CONTROL_TARGET is this much older than "
+                                         "the newest ATTITUDE (FCU clock).")
+    heartbeat_timeout_s: float = param(3.0, unit="s", range=(0.1, 60.0),
+                                       doc="Cut when no autopilot HEARTBEAT has arrived for this long "
+                                           "(monotonic clock).")
+    saturation_s: float = param(2.0, unit="s", range=(0.01, 600.0),
+                                doc="Cut when an offset sits at the authority limit longer than this (FCU clock).")
+    tracking_error_deg: float = param(25.0, unit="deg", range=(0.1, 180.0),
+                                      doc="Tracking-error limit |x - x_d| per axis.")
+    tracking_error_s: float = param(1.0, unit="s", range=(0.0, 600.0),
+                                    doc="Cut when the tracking error exceeds its limit longer than this "
+                                        "(FCU clock).")
+    step_budget_us: float = param(2000.0, unit="us", range=(10.0, 1e6),
+                                  doc="A control step (datagram in -> offset out) longer than this is an overrun.")
+    overrun_window: int = param(50, unit="steps", range=(1, 100000),
+                                doc="Overruns are counted over the last this-many steps.")
+    overrun_limit: int = param(10, unit="steps", range=(1, 100000),
+                               doc="Cut when this many overruns fall within the window.")
+    reboot_threshold_ms: float = param(500.0, unit="ms", range=(1.0, 1e7),
+                                       doc="FCU time going backwards by more than this is an autopilot reboot "
+                                           "(less: a reordered sample, dropped).")
+    hold_s: float = param(1.0, unit="s", range=(0.0, 600.0),
+                          doc="A cut cause must have cleared for this long (FCU clock) before re-engaging.")
+    ramp_s: float = param(2.0, unit="s", range=(0.0, 600.0),
+                          doc="Authority ramps 0 -> 1 over this long after re-engaging (FCU clock).")
+    zero_offsets: int = param(3, unit="frames", range=(1, 100),
+                              doc="Zero offsets sent after a cut, then nothing until re-engaged.")
+    # Not a [watchdog] key (no param()): set from [trainer] hang_timeout_s.
+    hang_timeout_s: float = TrainerParams.hang_timeout_s
+
+    def check(self) -> None:
+        if self.overrun_limit > self.overrun_window:
+            raise self.fail("overrun_limit", f"exceeds watchdog.overrun_window={self.overrun_window!r}; "
+                                             "allowed: limit <= window")
 
     @classmethod
-    def from_config(cls, watchdog: dict, trainer: dict | None = None) -> "WatchdogParams":
-        names = cls.__dataclass_fields__
-        kw = {k: v for k, v in watchdog.items() if k in names}
-        if trainer and "hang_timeout_s" in trainer:
-            kw["hang_timeout_s"] = trainer["hang_timeout_s"]
-        return cls(**kw)
+    def from_config(cls, watchdog: "WatchdogParams | dict", trainer: "TrainerParams | dict | None" = None
+                    ) -> "WatchdogParams":
+        """The watchdog's thresholds from the validated [watchdog] and [trainer] sections."""
+        wd = parse_table(cls, watchdog)
+        if trainer is None:
+            return wd
+        return dataclasses.replace(wd, hang_timeout_s=parse_table(TrainerParams, trainer).hang_timeout_s)
 
 
 class Watchdog:

@@ -70,42 +70,19 @@ def _config_path(args: argparse.Namespace) -> str | None:
 
 
 def run_overrides(args: argparse.Namespace) -> dict:
-    """Nested config overrides from the ``run`` flags (only those given)."""
-    overrides: dict[str, dict[str, Any]] = {}
+    """{dotted key: value} from the ``run`` flags that were given: the named
+    flags (dnacd.config.COMMON_OVERRIDES) and each ``--set SECTION.KEY=VALUE``,
+    parsed and checked by the schema (ConfigError naming the key)."""
+    from dnacd.config import COMMON_OVERRIDES, parse_overrides
 
-    def put(section: str, key: str, value: Any) -> None:
+    overrides = parse_overrides(getattr(args, "set", None) or ())
+    for flag, dotted in COMMON_OVERRIDES.items():
+        value = getattr(args, flag, None)
         if value is not None:
-            overrides.setdefault(section, {})[key] = value
-
-    put("link", "endpoint", getattr(args, "endpoint", None))
-    put("controller", "name", getattr(args, "controller", None))
-    put("telemetry", "mode", getattr(args, "telemetry", None))
-    put("control", "socket_path", getattr(args, "socket", None))
-    put("log", "level", getattr(args, "log_level", None))
+            overrides[dotted] = value
+    if getattr(args, "allow_debug", False):
+        overrides["control.allow_debug"] = True  # the hidden flag is [control] allow_debug
     return overrides
-
-
-def _control_section(args: argparse.Namespace) -> dict:
-    """The [control] section of the config the daemon would use (raw TOML).
-
-    Clients read the file directly rather than through dnacd.config so that a
-    status query works even when the daemon's config would fail validation for
-    some other section.
-    """
-    import tomllib
-
-    path = _config_path(args)
-    if path is None:
-        return {}  # the embedded default: socket_path "" (dnacd.service.paths rules)
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise SystemExit(_fail(Exit.ERROR, f"config file {path} does not exist"))
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise SystemExit(_fail(Exit.ERROR, f"cannot read config {path}: {exc}"))
-    section = data.get("control", {})
-    return section if isinstance(section, dict) else {}
 
 
 def resolve_socket(args: argparse.Namespace) -> str:
@@ -114,7 +91,14 @@ def resolve_socket(args: argparse.Namespace) -> str:
 
     configured = getattr(args, "socket", None)
     if not configured:
-        configured = str(_control_section(args).get("socket_path", "") or "")
+        from dnacd.config import ConfigError, read_section
+
+        # Only [control] is read: a status query works even when another
+        # section would stop the daemon.
+        try:
+            configured = read_section(_config_path(args), "control").socket_path
+        except ConfigError as exc:
+            raise SystemExit(_fail(Exit.ERROR, str(exc)))
     return socket_path(configured)
 
 
@@ -172,18 +156,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     except config_mod.ConfigError as exc:
         log.error("invalid configuration: %s", exc)
         return int(Exit.ERROR)
-    if getattr(args, "allow_debug", False):
-        # Until the schema has [control] allow_debug, the hidden flag sets it
-        # (ControlServer reads cfg.control["allow_debug"]).
-        cfg.control["allow_debug"] = True
+    if cfg.control.allow_debug:
         log.warning("debug control commands enabled (debug_stall): never in flight")
-    level = _config_log_level(cfg)
-    if level and not args.log_level:
-        try:
-            setup_logging(level)
-        except ValueError as exc:
-            log.error("invalid configuration: [log] level: %s", exc)
-            return int(Exit.ERROR)
+    if not args.log_level:
+        setup_logging(cfg.log.level)  # the schema allows only levels setup_logging knows
     from dnacd.service.daemon import Daemon
 
     notifier = Notifier.from_env()
@@ -208,18 +184,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     return int(code)
 
 
-def _config_log_level(cfg: Any) -> str | None:
-    """[log] level from a Config, whatever its shape (attribute or mapping)."""
-    for getter in (lambda c: c.log.level, lambda c: c["log"]["level"],
-                   lambda c: c.section("log")["level"]):
-        try:
-            value = getter(cfg)
-        except (AttributeError, KeyError, TypeError):
-            continue
-        return str(value) if value else None
-    return None
-
-
 def _version() -> str:
     from dnacd import __version__
 
@@ -235,6 +199,8 @@ def _run_argv(args: argparse.Namespace) -> list[str]:
                         ("--socket", args.socket), ("--log-level", args.log_level)):
         if value:
             argv += [flag, value]
+    for item in args.set or ():
+        argv += ["--set", item]
     return argv
 
 
@@ -480,6 +446,9 @@ def _add_run_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--telemetry", metavar="MODE", help="telemetry mode: off|spawn|connect|serve|save")
     p.add_argument("--socket", metavar="PATH", help="control socket path")
     p.add_argument("--log-level", metavar="LEVEL", help="debug|info|warning|error|critical")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="any other config key, e.g. watchdog.hold_s=0.5 or controller.dnac.gamma_w=30 "
+                        "(repeatable; docs/config.md)")
 
 
 def available_extras() -> dict[str, tuple[str, str]]:

@@ -352,8 +352,8 @@ class Daemon:
         await self.server.start()
 
     def _start_telemetry(self) -> None:
-        sec = dict(self.cfg.telemetry)
-        if sec.get("mode", "off") == "off":
+        sec = self.cfg.telemetry
+        if sec.mode == "off":
             return
         try:
             from dnacd.telemetry import Telemetry

@@ -3,13 +3,13 @@
 rerun itself runs in a worker process (:mod:`.worker`); see :mod:`.telemetry`.
 
 Public API: :class:`Telemetry` (``Telemetry.from_config(section)``),
-:class:`OffTelemetry`, :class:`TelemetryConfig`, :func:`parse_section`,
-:class:`TelemetryConfigError`, :class:`TelemetryError`, :func:`make_blueprint`,
+:class:`OffTelemetry`, :class:`TelemetryConfig` (the ``[telemetry]`` schema),
+:class:`TelemetryError`, :func:`make_blueprint`,
 :func:`read_rrd` (read a recording back), and the entity paths in
 :mod:`dnacd.telemetry.entities`.
 """
 
-from dnacd.telemetry.config import MODES, TelemetryConfig, TelemetryConfigError, TelemetryError, parse_section
+from dnacd.telemetry.config import MODES, TelemetryConfig, TelemetryError
 from dnacd.telemetry.telemetry import OffTelemetry, Telemetry
 
 # Nothing here imports rerun: the daemon process must not load it (the worker
@@ -31,6 +31,5 @@ def read_rrd(path: str):
 
 
 __all__ = [
-    "MODES", "OffTelemetry", "Telemetry", "TelemetryConfig", "TelemetryConfigError", "TelemetryError",
-    "make_blueprint", "parse_section", "read_rrd",
+    "MODES", "OffTelemetry", "Telemetry", "TelemetryConfig", "TelemetryError", "make_blueprint", "read_rrd",
 ]

@@ -1,22 +1,21 @@
-"""The ``[telemetry]`` config section, validated into one frozen dataclass.
+"""The ``[telemetry]`` config section, declared once as a frozen dataclass.
 
-Contract: :func:`parse_section` takes the raw section (a dict from TOML, or
-``{}``) and returns a :class:`TelemetryConfig`, or raises
-:class:`TelemetryConfigError` whose message names the key, the bad value and
-what is allowed. Missing keys take the defaults below (the same as the
-embedded config.toml).
+Contract: :class:`TelemetryConfig` is the section's schema (units, ranges,
+docs as field metadata, see :mod:`dnacd.core.params`); constructing one, or
+``parse_table(TelemetryConfig, table)``, validates it and raises
+:class:`~dnacd.core.params.ConfigError` naming the key, the bad value and what
+is allowed. dnacd.config validates the section with it when the config is
+loaded, so the telemetry receives a validated dataclass.
 """
 
 from __future__ import annotations
 
 import ipaddress
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
+
+from dnacd.core.params import Params, param
 
 MODES = ("off", "spawn", "connect", "serve", "save")
-
-
-class TelemetryConfigError(ValueError):
-    """A bad ``[telemetry]`` key or value; the message says which and why."""
 
 
 class TelemetryError(RuntimeError):
@@ -26,96 +25,54 @@ class TelemetryError(RuntimeError):
     """
 
 
-@dataclass(frozen=True)
-class TelemetryConfig:
-    """Validated ``[telemetry]`` settings.
-
-    mode: off | spawn (local native viewer) | connect (stream to a remote viewer
-        at ``url``) | serve (host a gRPC server + web viewer on ``bind``) |
-        save (write an .rrd file at ``path``).
-    url: viewer URL for ``connect``, ``rerun+http://HOST:PORT/proxy``.
-    bind: IP address the ``serve`` servers listen on (default loopback; rerun
-        itself would bind all interfaces).
-    grpc_port: gRPC port for ``serve`` and ``spawn`` (0 = pick a free one).
-    web_port: web-viewer HTTP port for ``serve`` (0 = pick a free one).
-    path: .rrd file for ``save``.
-    rate_hz: sender flush rate [Hz] (the control loop never waits for it).
-    buffer_steps: ring size per stream [rows]; older rows are dropped (and
-        counted) when the sender falls behind by more than this.
-    """
-
-    mode: str = "off"
-    url: str = "rerun+http://127.0.0.1:9876/proxy"
-    bind: str = "127.0.0.1"
-    grpc_port: int = 9876
-    web_port: int = 9090
-    path: str = "dnacd.rrd"
-    rate_hz: float = 10.0
-    buffer_steps: int = 20000
+def _viewer_url(url: str) -> str | None:
+    """(rerun+http://HOST:PORT/proxy; scheme rerun://, rerun+http:// or rerun+https://)"""
+    if not url.startswith(("rerun://", "rerun+http://", "rerun+https://")) or not url.rstrip("/").endswith("/proxy"):
+        return "must look like rerun+http://HOST:PORT/proxy"
+    return None
 
 
-_ALLOWED = {f.name for f in fields(TelemetryConfig)}
-
-
-def _port(key: str, v) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or not (0 <= v <= 65535):
-        raise TelemetryConfigError(f"telemetry.{key}={v!r}: must be an integer port 0..65535 (0 = pick a free port)")
-    return v
-
-
-def parse_section(section: dict | None) -> TelemetryConfig:
-    """Validate a raw ``[telemetry]`` table; see the module docstring."""
-    if section is None:
-        section = {}
-    if isinstance(section, TelemetryConfig):
-        return section
-    if not isinstance(section, dict):
-        raise TelemetryConfigError(f"[telemetry]={section!r}: must be a table")
-    unknown = sorted(set(section) - _ALLOWED)
-    if unknown:
-        raise TelemetryConfigError(
-            f"telemetry.{unknown[0]}: unknown key; allowed keys: {', '.join(sorted(_ALLOWED))}"
-        )
-    d = TelemetryConfig()
-    mode = section.get("mode", d.mode)
-    if not isinstance(mode, str) or mode.lower() not in MODES:
-        raise TelemetryConfigError(f"telemetry.mode={mode!r}: must be one of {', '.join(MODES)}")
-    mode = mode.lower()
-
-    url = section.get("url", d.url)
-    if not isinstance(url, str) or not url.startswith(("rerun://", "rerun+http://", "rerun+https://")) \
-            or not url.rstrip("/").endswith("/proxy"):
-        raise TelemetryConfigError(
-            f"telemetry.url={url!r}: must look like rerun+http://HOST:PORT/proxy "
-            "(scheme rerun://, rerun+http:// or rerun+https://, path /proxy)"
-        )
-
-    bind = section.get("bind", d.bind)
+def _ip_address(bind: str) -> str | None:
+    """(an IP address: 127.0.0.1 = this machine only, 0.0.0.0 = all interfaces)"""
     try:
         ipaddress.ip_address(bind)
-    except (ValueError, TypeError):
-        raise TelemetryConfigError(
-            f"telemetry.bind={bind!r}: must be an IP address (127.0.0.1 = this machine only, 0.0.0.0 = all interfaces)"
-        ) from None
+    except ValueError:
+        return "not an IP address"
+    return None
 
-    grpc_port = _port("grpc_port", section.get("grpc_port", d.grpc_port))
-    web_port = _port("web_port", section.get("web_port", d.web_port))
-    if mode == "serve" and grpc_port != 0 and grpc_port == web_port:
-        raise TelemetryConfigError(f"telemetry.web_port={web_port!r}: must differ from telemetry.grpc_port")
 
-    path = section.get("path", d.path)
-    if not isinstance(path, str) or not path:
-        raise TelemetryConfigError(f"telemetry.path={path!r}: must be a non-empty file path (e.g. dnacd.rrd)")
+def _file_path(path: str) -> str | None:
+    """(a non-empty file path, e.g. dnacd.rrd)"""
+    return None if path else "empty"
 
-    rate_hz = section.get("rate_hz", d.rate_hz)
-    if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float)) or not (0.1 <= rate_hz <= 1000):
-        raise TelemetryConfigError(f"telemetry.rate_hz={rate_hz!r}: must be a number in 0.1..1000 [Hz]")
 
-    buffer_steps = section.get("buffer_steps", d.buffer_steps)
-    if isinstance(buffer_steps, bool) or not isinstance(buffer_steps, int) or not (10 <= buffer_steps <= 10_000_000):
-        raise TelemetryConfigError(f"telemetry.buffer_steps={buffer_steps!r}: must be an integer in 10..10000000 [rows]")
+@dataclass(frozen=True)
+class TelemetryConfig(Params):
+    """Validated ``[telemetry]`` settings (the control loop never waits for telemetry)."""
 
-    return TelemetryConfig(
-        mode=mode, url=url, bind=str(bind), grpc_port=grpc_port, web_port=web_port,
-        path=path, rate_hz=float(rate_hz), buffer_steps=buffer_steps,
-    )
+    SECTION = "telemetry"
+
+    mode: str = param("off", unit="", choices=MODES,
+                      doc="Live logging to rerun: off, spawn (a local viewer), connect (stream to a viewer "
+                          "at url), serve (host a gRPC server and web viewer on bind), save (an .rrd at path).")
+    url: str = param("rerun+http://127.0.0.1:9876/proxy", unit="", check=_viewer_url,
+                     doc="mode=connect: the rerun viewer's gRPC URL.")
+    bind: str = param("127.0.0.1", unit="", check=_ip_address,
+                      doc="mode=serve: address the gRPC and web servers bind (rerun itself would bind "
+                          "all interfaces).")
+    grpc_port: int = param(9876, unit="TCP port", range=(0, 65535),
+                           doc="mode=serve and spawn: gRPC port (0: pick a free one).")
+    web_port: int = param(9090, unit="TCP port", range=(0, 65535),
+                          doc="mode=serve: web viewer port (0: pick a free one).")
+    path: str = param("dnacd.rrd", unit="", check=_file_path, doc="mode=save: recording file.")
+    rate_hz: float = param(10.0, unit="Hz", range=(0.1, 1000.0),
+                           doc="Rate the sender flushes buffered samples to rerun (the viewer updates at "
+                               "this rate; each flush costs the telemetry worker a few ms of CPU, see "
+                               "docs/telemetry.md).")
+    buffer_steps: int = param(20000, unit="samples", range=(10, 10_000_000),
+                              doc="Ring size per telemetry stream; older samples are dropped (and counted) "
+                                  "when the sender falls behind by more than this.")
+
+    def check(self) -> None:
+        if self.mode == "serve" and self.grpc_port != 0 and self.grpc_port == self.web_port:
+            raise self.fail("web_port", f"must differ from telemetry.grpc_port={self.grpc_port!r}")

@@ -38,7 +38,8 @@ import time
 
 import numpy as np
 
-from dnacd.telemetry.config import TelemetryConfig, TelemetryError, parse_section
+from dnacd.core.params import parse_table
+from dnacd.telemetry.config import TelemetryConfig, TelemetryError
 from dnacd.telemetry.ring import Ring
 from dnacd.telemetry.wire import Reader, WireError, frame
 
@@ -147,14 +148,16 @@ class Telemetry:
                     application_id: str = "dnacd", recording_id: str | None = None):
         """Build the telemetry for a ``[telemetry]`` section.
 
-        A bad key or value raises :class:`~.config.TelemetryConfigError`. If the
+        section: the validated :class:`TelemetryConfig` (``cfg.telemetry``), or
+        a raw table validated by the same schema (a bad key or value raises
+        :class:`~dnacd.core.params.ConfigError`). If the
         sink cannot be opened (no display for spawn, unwritable path, port in
         use, the worker process cannot start), ``strict=True`` raises
         :class:`TelemetryError`; otherwise (the daemon's default: telemetry must
         never keep a vehicle from flying) the error is logged and an
         :class:`OffTelemetry` carrying it in ``error`` and ``stats()`` is returned.
         """
-        cfg = parse_section(section)
+        cfg = parse_table(TelemetryConfig, section)
         if cfg.mode == "off":
             return OffTelemetry()
         try:

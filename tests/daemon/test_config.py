@@ -7,16 +7,28 @@ from pathlib import Path
 
 import pytest
 
-from dnacd.config import SCHEMA, ConfigError, load_config, read_signing_key, render_markdown, render_toml
+from dnacd.config import (
+    SCHEMA,
+    SECTIONS,
+    ConfigError,
+    load_config,
+    parse_override,
+    read_signing_key,
+    render_controller_tables,
+    render_markdown,
+    render_toml,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 
 
 def test_config_toml_and_docs_are_generated_from_the_schema():
     assert (REPO / "config.toml").read_text() == render_toml(), \
-        "config.toml out of date: python -m dnacd.config --toml > config.toml"
+        "config.toml out of date: python -m dnacd.config --write ."
     assert (REPO / "docs" / "config.md").read_text() == render_markdown(), \
-        "docs/config.md out of date: python -m dnacd.config --markdown > docs/config.md"
+        "docs/config.md out of date: python -m dnacd.config --write ."
+    assert render_controller_tables() in (REPO / "docs" / "controllers.md").read_text(), \
+        "docs/controllers.md parameter tables out of date: python -m dnacd.config --write ."
 
 
 def test_embedded_default_equals_config_toml():
@@ -109,11 +121,112 @@ def test_daemon_refuses_bad_config_and_sends_nothing(tmp_path, table, words):
     vehicle.close()
 
 
-def test_config_controller_choices_are_the_controllers_names():
-    from dnacd.config import _CONTROLLER_CHOICES
-    from dnacd.control import CONTROLLER_NAMES
+def test_controller_names_come_from_the_one_registry():
+    from dnacd.config import schema_key
+    from dnacd.control import CONTROLLER_NAMES, CONTROLLERS
 
-    assert tuple(_CONTROLLER_CHOICES) == tuple(CONTROLLER_NAMES)
+    assert CONTROLLER_NAMES == tuple(CONTROLLERS)
+    assert schema_key("controller.name").allowed_values() == CONTROLLER_NAMES
+    for name in CONTROLLER_NAMES:  # every registered name has its table
+        assert load_config(None, {"controller.name": name, f"controller.{name}": {}}).controller.name == name
+
+
+def _all_keys():
+    """Every key of the schema: the sections' and every controller table's."""
+    from dnacd.control import CONTROLLERS
+    from dnacd.core.params import keys_of
+
+    return list(SCHEMA) + [k for cls in CONTROLLERS.values() for k in keys_of(cls)]
+
+
+def test_every_key_has_a_doc_and_a_unit():
+    keys = _all_keys()
+    assert len(keys) > len(SCHEMA) + 30  # the controller tables are in
+    for k in keys:
+        assert k.doc.strip(), k.dotted
+        if k.type in (int, float) or (k.type is tuple and k.item in (int, float)):
+            assert k.unit, f"{k.dotted}: a number needs its unit ('1' if dimensionless)"
+        assert k.type in (bool, int, float, str, tuple), k.dotted
+
+
+def _violation(section):
+    """A key of the section and a value it does not allow: out of its range if
+    the section has a ranged number, else outside its choices or check."""
+    keys = [k for k in _all_keys() if k.section == section]
+    for k in keys:
+        if k.type in (int, float) and (k.lo is not None or k.hi is not None):
+            return k, (k.hi * 2 + 1 if k.hi is not None else k.lo - 1), "out of range"
+    k = next(k for k in keys if k.type is str and (k.choices or k.check))
+    return k, "nope", "not allowed" if k.choices else "invalid"
+
+
+@pytest.mark.parametrize("section", list(SECTIONS) + ["controller.dnac", "controller.mrac", "controller.dmrac"])
+def test_a_violation_in_each_section_names_key_value_and_what_is_allowed(tmp_path, section):
+    from tests.daemon.dproc import write_config
+
+    k, bad, why = _violation(section)
+    sec, _, ctl = section.partition(".")
+    table = {sec: {ctl: {k.name: bad}}} if ctl else {sec: {k.name: bad}}
+    with pytest.raises(ConfigError) as e:
+        load_config(write_config(tmp_path / "c.toml", table))
+    msg = str(e.value)
+    assert f"{k.dotted}={bad!r}" in msg and why in msg and k.allowed() in msg, msg
+
+
+@pytest.mark.parametrize("table, words", [
+    ({"controller": {"dnac": {"gamma_w": -1.0}}}, ["controller.dnac.gamma_w=-1.0", "float >= 0"]),
+    ({"controller": {"dnac": {"memory": 90}}}, ["controller.dnac.memory=90", "batch_size=20"]),
+    ({"controller": {"dnac": {"sizes": [3, 4]}}}, ["controller.dnac.sizes", "input width 2"]),
+    ({"controller": {"dnac": {"activations": ["tanh", "gelu", "tanh"]}}}, ["controller.dnac.activations", "gelu", "'logsigmoid'"]),
+    ({"controller": {"dnac_outer": {"trainer": "gpu"}}}, ["controller.dnac_outer.trainer='gpu'", "'process'"]),
+    ({"controller": {"mrac": {"omega_rm": 0}}}, ["controller.mrac.omega_rm=0", "float > 0"]),
+    ({"controller": {"dmrac": {"gain": 1}}}, ["unknown key controller.dmrac.gain", "omega_rm"]),
+    ({"telemetry": {"bind": "localhost"}}, ["telemetry.bind='localhost'", "IP address"]),
+    ({"telemetry": {"mode": "serve", "grpc_port": 9000, "web_port": 9000}}, ["telemetry.web_port=9000", "grpc_port"]),
+    ({"link": {"reconnect_min_s": 10.0, "reconnect_max_s": 1.0}}, ["link.reconnect_min_s=10.0", "reconnect_max_s"]),
+    ({"watchdog": {"overrun_limit": 20, "overrun_window": 10}}, ["watchdog.overrun_limit=20", "overrun_window"]),
+])
+def test_controller_tables_and_cross_checks_fail_at_load(tmp_path, table, words):
+    """[controller.<name>] tables and the relations between keys are checked when the file loads."""
+    from tests.daemon.dproc import write_config
+
+    p = write_config(tmp_path / "c.toml", table)
+    with pytest.raises(ConfigError) as e:
+        load_config(p)
+    for w in words:
+        assert w in str(e.value), (w, str(e.value))
+    assert str(p) in str(e.value)  # and the file
+
+
+def test_override_text_is_parsed_and_checked_by_the_schema():
+    assert parse_override("controller.dnac.gamma_w=30") == ("controller.dnac.gamma_w", 30.0)
+    assert parse_override("controller.dnac.sizes=[2, 5, 8]") == ("controller.dnac.sizes", (2, 5, 8))
+    assert parse_override("link.endpoint=udpin:127.0.0.1:0") == ("link.endpoint", "udpin:127.0.0.1:0")
+    assert parse_override("control.socket_mode=0600") == ("control.socket_mode", "0600")
+    assert parse_override("controller.lockstep=true") == ("controller.lockstep", True)
+    assert parse_override("watchdog.overrun_window=100.0") == ("watchdog.overrun_window", 100)
+    for item, words in [("watchdog.hold_s=soon", ["watchdog.hold_s='soon'", "not a number", "[0, 600]"]),
+                        ("watchdog.hold_s=1e9", ["watchdog.hold_s=1000000000.0", "out of range"]),
+                        ("log.level=1", ["log.level='1'", "'debug'"]),
+                        ("controller.dnac.gama=1", ["unknown key controller.dnac.gama", "gamma_w"]),
+                        ("controller.pid.K=1", ["[controller.pid]", "dnac_outer"]),
+                        ("linc.x=1", ["[linc]", "link"]),
+                        ("hold_s", ["expected section.key=VALUE"])]:
+        with pytest.raises(ConfigError) as e:
+            parse_override(item)
+        for w in words:
+            assert w in str(e.value), (item, w, str(e.value))
+
+
+def test_telemetry_and_watchdog_receive_the_validated_dataclasses():
+    from dnacd.core.watchdog import WatchdogParams
+    from dnacd.telemetry import TelemetryConfig
+
+    cfg = load_config(None, {"telemetry.rate_hz": 5, "trainer.hang_timeout_s": 2.5, "watchdog.hold_s": 0.25})
+    assert isinstance(cfg.telemetry, TelemetryConfig) and cfg.telemetry.rate_hz == 5.0
+    wd = WatchdogParams.from_config(cfg.watchdog, cfg.trainer)
+    assert (wd.hold_s, wd.hang_timeout_s) == (0.25, 2.5)
+    assert dict(cfg.telemetry)["rate_hz"] == 5.0  # sections read as mappings too
 
 
 def test_a_retired_key_is_ignored_with_a_warning_naming_it(tmp_path, caplog):

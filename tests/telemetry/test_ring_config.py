@@ -8,7 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dnacd.telemetry import Telemetry, TelemetryConfigError, parse_section
+from dnacd.core.params import ConfigError, parse_table
+from dnacd.telemetry import Telemetry, TelemetryConfig
 from dnacd.telemetry.ring import Ring
 from dnacd.telemetry.telemetry import OffTelemetry
 
@@ -70,7 +71,7 @@ def test_ring_concurrent_producer_never_yields_torn_or_reordered_rows():
 
 
 def test_defaults_match_the_agreed_interface():
-    c = parse_section({})
+    c = parse_table(TelemetryConfig, {})
     assert (c.mode, c.url, c.bind, c.grpc_port, c.web_port, c.path, c.rate_hz, c.buffer_steps) == (
         "off", "rerun+http://127.0.0.1:9876/proxy", "127.0.0.1", 9876, 9090, "dnacd.rrd", 10.0, 20000)
 
@@ -90,7 +91,7 @@ def test_defaults_match_the_agreed_interface():
     ({"mode": "serve", "grpc_port": 9000, "web_port": 9000}, "telemetry.web_port=9000"),
 ])
 def test_bad_values_raise_naming_key_and_value(section, key):
-    with pytest.raises(TelemetryConfigError) as ei:
+    with pytest.raises(ConfigError) as ei:
         Telemetry.from_config(section)
     assert key in str(ei.value)
 
