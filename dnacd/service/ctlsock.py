@@ -126,14 +126,10 @@ def _socket_alive(path: str, timeout_s: float = 0.5) -> bool:
 
 
 def _config_allow_debug(daemon: Any) -> bool:
-    """``[control] allow_debug`` from the daemon's config, False if absent."""
-    for attr in ("config", "cfg"):
-        cfg = getattr(daemon, attr, None)
-        try:
-            return getattr(cfg, "control").get("allow_debug", False) is True
-        except AttributeError:
-            continue
-    return False
+    """``[control] allow_debug`` of the daemon's validated config (``daemon.cfg``,
+    a dnacd.config.Config); False for a daemon without one (a test's fake)."""
+    control = getattr(getattr(daemon, "cfg", None), "control", None)
+    return getattr(control, "allow_debug", False) is True
 
 
 class ControlServer:
@@ -143,7 +139,7 @@ class ControlServer:
     request_stop() (see dnacd.service.daemon.Daemon); an optional debug_stall(seconds)
     replaces the built-in blocking sleep.
     allow_debug: enables ``debug_stall``. None (the default) reads
-    ``daemon.config.control["allow_debug"]`` (config ``[control] allow_debug``,
+    ``daemon.cfg.control.allow_debug`` (config ``[control] allow_debug``,
     bool, default false) so the daemon need not pass it; False/True force it.
     mode: ``[control] socket_mode`` ("0660" style string or int).
     """

@@ -263,11 +263,10 @@ def test_client_reports_not_running(tmp_path):
 
 
 def test_allow_debug_read_from_daemon_config():
-    class Cfg:
-        control = {"allow_debug": True}
+    from dnacd.config import load_config, parse_overrides
 
     d = FakeDaemon()
-    d.config = Cfg()
+    d.cfg = load_config(None, parse_overrides(["control.allow_debug=true"]))
     assert ControlServer("/tmp/x.sock", "0600", d).allow_debug is True
     assert ControlServer("/tmp/x.sock", "0600", FakeDaemon()).allow_debug is False
     assert ctlsock.ControlServer("/tmp/x.sock", "0600", d, allow_debug=False).allow_debug is False

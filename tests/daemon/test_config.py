@@ -218,6 +218,47 @@ def test_override_text_is_parsed_and_checked_by_the_schema():
             assert w in str(e.value), (item, w, str(e.value))
 
 
+def _error(fn):
+    try:
+        fn()
+    except (ConfigError, ValueError, SystemExit) as e:
+        return str(e)
+    raise AssertionError("no error")
+
+
+def test_cli_control_socket_and_eval_overrides_share_the_parser():
+    """dnacd run --set, the control socket's config and dnacd eval --set all
+    read overrides through dnacd.config.parse_override: the same value, the same error."""
+    from dnacd.service import cli
+    from dnacd.service.ctlsock import ControlServer
+    from dnacd.tools.eval import runner
+
+    args = cli.build_parser().parse_args(["run", "--controller", "mrac", "--allow-debug",
+                                          "--set", "controller.mrac.gamma=6", "--set", "watchdog.hold_s=0.5"])
+    ov = cli.run_overrides(args)
+    assert ov == {"controller.name": "mrac", "controller.mrac.gamma": 6.0, "watchdog.hold_s": 0.5,
+                  "control.allow_debug": True}
+    cfg = load_config(None, ov)
+    assert cfg.controller.name == "mrac" and cfg.params_for() == {"gamma": 6.0} and cfg.watchdog.hold_s == 0.5
+
+    class D:
+        pass
+
+    d = D()
+    d.cfg = cfg
+    assert ControlServer("/tmp/never-bound.sock", "0600", d).allow_debug is True
+
+    v = runner.make_variants("mrac", ["controller.mrac.gamma=6", "watchdog.hold_s=0.5"])[0]
+    assert v.params == {"gamma": 6} and v.daemon == {"watchdog": {"hold_s": 0.5}}
+
+    bad = "controller.mrac.gamma=-1"
+    want = _error(lambda: parse_override(bad))
+    assert "controller.mrac.gamma=-1" in want and "float >= 0" in want
+    assert want in _error(lambda: cli.run_overrides(cli.build_parser().parse_args(["run", "--set", bad])))
+    assert want in _error(lambda: runner.make_variants("mrac", [bad]))
+    assert "unknown key watchdog.hold" in _error(lambda: runner.make_variants("mrac", ["watchdog.hold=1"]))
+
+
 def test_telemetry_and_watchdog_receive_the_validated_dataclasses():
     from dnacd.core.watchdog import WatchdogParams
     from dnacd.telemetry import TelemetryConfig

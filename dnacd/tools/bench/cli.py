@@ -113,8 +113,15 @@ def _refs(text: str) -> list[str]:
 
 
 def parse_variant(text: str) -> tuple[str, dict, float | None]:
-    """'NAME:section.key=value,...' -> (NAME, {section: {key: value}}, switch_interval_us)."""
+    """'NAME:section.key=value,...' -> (NAME, {section: {key: value}}, switch_interval_us).
+
+    Config keys are parsed and checked by the config schema
+    (dnacd.config.parse_override); ``controller.<name>.<key>`` lands as
+    ``{"controller": {"<name>.<key>": value}}``, a dotted TOML key.
+    """
     import tomllib
+
+    from dnacd.config import ConfigError, parse_override
 
     name, sep, rest = text.partition(":")
     if not sep or not name.strip() or not rest.strip():
@@ -126,18 +133,20 @@ def parse_variant(text: str) -> tuple[str, dict, float | None]:
         key = key.strip()
         if not eq or not key:
             raise ValueError(f"--variant {text!r}: {item!r} is not KEY=VALUE")
-        try:
-            v = tomllib.loads(f"v = {value.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            v = value.strip()  # a bare word: a string
         if key == "switch_interval_us":
+            try:
+                v = tomllib.loads(f"v = {value.strip()}")["v"]
+            except tomllib.TOMLDecodeError:
+                v = value.strip()
             if isinstance(v, bool) or not isinstance(v, (int, float)) or v <= 0:
                 raise ValueError(f"--variant {text!r}: switch_interval_us={value!r} must be a number > 0")
             switch = float(v)
             continue
-        sec, dot, k = key.partition(".")
-        if not dot or not sec or not k:
-            raise ValueError(f"--variant {text!r}: key {key!r} must be section.key (e.g. telemetry.rate_hz)")
+        try:
+            dotted, v = parse_override(item)
+        except ConfigError as e:
+            raise ValueError(f"--variant {text!r}: {e}") from None
+        sec, _, k = dotted.partition(".")
         overrides.setdefault(sec, {})[k] = v
     return name.strip(), overrides, switch
 

@@ -135,7 +135,8 @@ class RunSpec:
 # -- --set parsing ---------------------------------------------------------------------------
 
 def parse_value(text: str):
-    """A --set value: a TOML value (number, bool, string, array) or a bare string."""
+    """A scenario --set value: a TOML value (number, bool, string, array) or a bare string
+    (sim_link's scenario loader checks it)."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
@@ -143,17 +144,34 @@ def parse_value(text: str):
 
 
 def parse_set(item: str) -> tuple[str | None, str, object]:
-    """``[LABEL:]dotted.key=VALUE`` -> (label or None, dotted key, value)."""
+    """``[LABEL:]dotted.key=VALUE`` -> (label or None, dotted key, value).
+
+    Daemon keys (``section.key``, ``controller.<name>.<key>``) are parsed and
+    checked by the config schema (dnacd.config.parse_override), so a typo or a
+    bad value fails here, naming the key; ``scenario.<...>`` keys go to sim_link.
+    """
+    from dnacd.config import ConfigError, parse_override
+
     key, sep, value = item.partition("=")
     if not sep or not key:
         raise EvalError(f"--set {item!r}: expected [LABEL:]section.key=VALUE")
     label = None
     if ":" in key:
         label, key = key.split(":", 1)
+    key = key.strip()
     if "." not in key:
         raise EvalError(f"--set {item!r}: key {key!r} must be dotted (controller.dnac.gamma_w, "
                         "scenario.autopilot.roll_p, watchdog.tracking_error_deg)")
-    return label, key.strip(), parse_value(value.strip())
+    raw = parse_value(value.strip())
+    if key.startswith("scenario."):
+        return label, key, raw
+    try:
+        dotted, checked = parse_override(f"{key}={value}")
+    except ConfigError as e:
+        raise EvalError(f"--set {item!r}: {e}") from None
+    # Keep the value as written when the schema's equals it (30 for a float key
+    # stays 30): RunSpec.key() hashes it, and finished runs are found by that key.
+    return label, dotted, raw if raw == checked else checked
 
 
 def _put(d: dict, dotted: list[str], value) -> None:
