@@ -35,7 +35,7 @@ from typing import Any
 
 from dnacd.control import CONTROLLER_NAMES, CONTROLLERS
 from dnacd.control.params import ControllerSettings
-from dnacd.core.params import ConfigError, Key, Params, keys_of, param, parse_table
+from dnacd.core.params import ConfigError, Key, Params, keys_of, param, parse_table, unknown_key
 from dnacd.core.watchdog import TrainerParams, WatchdogParams
 from dnacd.link.endpoint import EndpointError, parse_endpoint
 from dnacd.telemetry.config import TelemetryConfig
@@ -216,8 +216,7 @@ def schema_key(dotted: str) -> Key:
                           f"sections: {', '.join(SECTIONS)}")
     keys = _section_keys(section)
     if name not in keys:
-        raise ConfigError(f"unknown key {dotted}; allowed keys in [{section}]: "
-                          f"{', '.join(keys) or '(none: it takes no keys)'}")
+        raise unknown_key(section, name, keys)
     return keys[name]
 
 
@@ -337,8 +336,7 @@ def _checked(raw: Any, where: str, values: dict[str, dict], ctrl: dict[str, dict
 def _check_value(keys: dict[str, Key], section: str, name: str, value: Any, where: str) -> Any:
     key = keys.get(name)
     if key is None:
-        raise ConfigError(f"{where}: unknown key {section}.{name}={value!r}; allowed keys in [{section}]: "
-                          f"{', '.join(keys) or '(none: it takes no keys)'}")
+        raise ConfigError(f"{where}: {unknown_key(section, name, keys, value)}")
     try:
         return key.coerce(value)
     except ConfigError as e:

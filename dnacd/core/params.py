@@ -69,25 +69,18 @@ def _num(v: float) -> str:
     return str(int(v)) if float(v).is_integer() else repr(v)
 
 
-@dataclass(frozen=True)
-class Key:
+@dataclass(frozen=True, kw_only=True)
+class Key(Spec):
     """One configuration key: a :func:`param` field of a section's dataclass.
 
     section: "link", "controller.dnac", ...; type: bool | int | float | str |
-    tuple; item: a tuple's item type (else None); the rest as in :func:`param`.
+    tuple; item: a tuple's item type (else None); the rest is its :class:`Spec`.
     """
 
     section: str
     name: str
     type: type
     default: Any
-    unit: str
-    doc: str
-    lo: float | None = None
-    hi: float | None = None
-    lo_open: bool = False
-    choices: tuple | Callable[[], tuple] | None = None
-    check: Callable[[Any], str | None] | None = None
     item: type | None = None
 
     @property
@@ -103,10 +96,11 @@ class Key:
         choices = self.allowed_values()
         one = "one of " + ", ".join(repr(c) for c in choices) if choices is not None else ""
         if self.type is tuple:
-            return f"list of {self.item.__name__}" + (f", each {one}" if one else "")
-        if one:
+            parts = [f"list of {self.item.__name__}" + (f", each {one}" if one else "")]
+        elif one:
             return one
-        parts = [self.type.__name__]
+        else:
+            parts = [self.type.__name__]
         if self.lo is not None and self.hi is not None:
             parts.append(f"{'(' if self.lo_open else '['}{_num(self.lo)}, {_num(self.hi)}]")
         elif self.lo is not None:
@@ -179,6 +173,16 @@ class Key:
         return self.coerce(value)
 
 
+_NO_VALUE = object()
+
+
+def unknown_key(section: str, name: str, allowed, value: Any = _NO_VALUE) -> ConfigError:
+    """The error for a key the section does not have, listing the keys it has."""
+    shown = "" if value is _NO_VALUE else f"={value!r}"
+    return ConfigError(f"unknown key {section}.{name}{shown}; allowed keys in [{section}]: "
+                       f"{', '.join(allowed) or '(none: it takes no keys)'}")
+
+
 def keys_of(cls: type, section: str | None = None) -> tuple[Key, ...]:
     """The configuration keys of a :class:`Params` dataclass, in declaration order."""
     section = cls.SECTION if section is None else section
@@ -190,8 +194,8 @@ def keys_of(cls: type, section: str | None = None) -> tuple[Key, ...]:
         d = f.default
         kind = type(d)
         item = type(d[0]) if kind is tuple and d else (str if kind is tuple else None)
-        out.append(Key(section, f.name, kind, d, spec.unit, spec.doc, spec.lo, spec.hi, spec.lo_open,
-                       spec.choices, spec.check, item))
+        out.append(Key(section=section, name=f.name, type=kind, default=d, item=item,
+                       **{s.name: getattr(spec, s.name) for s in dataclasses.fields(Spec)}))
     return tuple(out)
 
 
@@ -201,7 +205,7 @@ class Params:
     SECTION: the dotted config section named in errors ("watchdog",
     "controller.dnac"). FIXED: keys a variant forces whatever the table says
     (e.g. an ablation), applied by :func:`parse_table`. Instances are also a
-    read-only mapping of their fields (``dict(p)``, ``p["key"]``).
+    read-only mapping of their configuration keys (``dict(p)``, ``p["key"]``).
     """
 
     SECTION = ""
@@ -223,7 +227,8 @@ class Params:
         return ConfigError(f"{self.SECTION}.{key}={getattr(self, key)!r} {why}")
 
     def keys(self) -> list[str]:
-        return [f.name for f in dataclasses.fields(self)]
+        """The configuration keys (fields declared with param())."""
+        return [k.name for k in keys_of(type(self))]
 
     def __getitem__(self, name: str) -> Any:
         if name not in self.keys():
@@ -237,12 +242,10 @@ class Params:
         return {n: getattr(self, n) for n in self.keys()}
 
 
-def parse_table(cls: type, table: Any, where: str = "", retired: dict | None = None,
-                warn: Callable[[str], None] | None = None) -> Any:
+def parse_table(cls: type, table: Any, where: str = "") -> Any:
     """A TOML table (dict) as the dataclass ``cls``, or ConfigError.
 
-    Unknown keys are errors naming the allowed ones; ``retired`` keys ({name:
-    why}) are ignored with ``warn(text)``. ``cls.FIXED`` overrides the table.
+    Unknown keys are errors naming the allowed ones. ``cls.FIXED`` overrides the table.
     where: prefix of error messages (the file). Also accepts an instance of cls.
     """
     if isinstance(table, cls):
@@ -256,14 +259,8 @@ def parse_table(cls: type, table: Any, where: str = "", retired: dict | None = N
     kw = {}
     for name, value in table.items():
         key = keys.get(name)
-        if key is None and retired and name in retired:
-            # A config written for an older dnacd must still fly: say so, ignore it.
-            if warn is not None:
-                warn(f"{prefix}{cls.SECTION}.{name} is no longer used ({retired[name]}); remove it")
-            continue
         if key is None:
-            raise ConfigError(f"{prefix}unknown key {cls.SECTION}.{name}={value!r}; "
-                              f"allowed keys in [{cls.SECTION}]: {', '.join(keys) or '(none: it takes no keys)'}")
+            raise ConfigError(f"{prefix}{unknown_key(cls.SECTION, name, keys, value)}")
         try:
             kw[name] = key.coerce(value)
         except ConfigError as e:

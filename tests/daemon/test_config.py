@@ -281,3 +281,18 @@ def test_a_retired_key_is_ignored_with_a_warning_naming_it(tmp_path, caplog):
     p.write_text('[watchdog]\ncheck_hzz = 500.0\n')
     with pytest.raises(ConfigError, match="unknown key watchdog.check_hzz"):
         load_config(p)
+
+
+def test_the_params_machinery_is_pure():
+    """dnacd/core/params.py imports nothing of dnacd and no I/O or concurrency
+    module, so dnacd/core and dnacd/control can declare parameters with it."""
+    import ast
+
+    tree = ast.parse((REPO / "dnacd" / "core" / "params.py").read_text())
+    mods = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    mods |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert mods <= {"__future__", "dataclasses", "math", "tomllib", "typing"}, mods
+    code = ("import sys, dnacd.control, dnacd.core.params\n"
+            "print(sorted(m for m in ('numpy', 'asyncio', 'multiprocessing', 'pymavlink') if m in sys.modules))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=str(REPO))
+    assert r.stdout.strip() == "[]", r.stdout + r.stderr
