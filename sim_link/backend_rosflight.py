@@ -36,8 +36,6 @@ import csv
 import dataclasses
 import heapq
 import math
-import os
-import select
 import socket
 import subprocess
 import sys

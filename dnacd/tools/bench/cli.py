@@ -114,8 +114,15 @@ def _refs(text: str) -> list[str]:
 
 
 def parse_variant(text: str) -> tuple[str, dict, float | None, str | None]:
-    """'NAME:section.key=value,...' -> (NAME, {section: {key: value}}, switch_interval_us, event_loop)."""
+    """'NAME:section.key=value,...' -> (NAME, {section: {key: value}}, switch_interval_us, event_loop).
+
+    Config keys are parsed and checked by the config schema
+    (dnacd.config.parse_override); ``controller.<name>.<key>`` lands as
+    ``{"controller": {"<name>.<key>": value}}``, a dotted TOML key.
+    """
     import tomllib
+
+    from dnacd.config import ConfigError, parse_override
 
     name, sep, rest = text.partition(":")
     if not sep or not name.strip() or not rest.strip():
@@ -128,24 +135,27 @@ def parse_variant(text: str) -> tuple[str, dict, float | None, str | None]:
         key = key.strip()
         if not eq or not key:
             raise ValueError(f"--variant {text!r}: {item!r} is not KEY=VALUE")
-        try:
-            v = tomllib.loads(f"v = {value.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            v = value.strip()  # a bare word: a string
         if key == "switch_interval_us":
+            try:
+                v = tomllib.loads(f"v = {value.strip()}")["v"]
+            except tomllib.TOMLDecodeError:
+                v = value.strip()
             if isinstance(v, bool) or not isinstance(v, (int, float)) or v <= 0:
                 raise ValueError(f"--variant {text!r}: switch_interval_us={value!r} must be a number > 0")
             switch = float(v)
             continue
         if key == "event_loop":
             from dnacd.service.eventloop import CHOICES
+            v = value.strip().strip('"')
             if v not in CHOICES:
                 raise ValueError(f"--variant {text!r}: event_loop={value!r} must be one of {', '.join(CHOICES)}")
             event_loop = v
             continue
-        sec, dot, k = key.partition(".")
-        if not dot or not sec or not k:
-            raise ValueError(f"--variant {text!r}: key {key!r} must be section.key (e.g. telemetry.rate_hz)")
+        try:
+            dotted, v = parse_override(item)
+        except ConfigError as e:
+            raise ValueError(f"--variant {text!r}: {e}") from None
+        sec, _, k = dotted.partition(".")
         overrides.setdefault(sec, {})[k] = v
     return name.strip(), overrides, switch, event_loop
 

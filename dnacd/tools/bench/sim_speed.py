@@ -24,7 +24,6 @@ import dataclasses
 import os
 import sys
 import time
-from pathlib import Path
 
 
 from sim_link.core import Sim

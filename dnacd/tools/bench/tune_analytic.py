@@ -11,8 +11,6 @@ cherry-picked against the baselines.
 
 from __future__ import annotations
 
-import os
-import sys
 
 # The analytic plants are the test suite's (tests/control/plants.py): run from a checkout.
 from tests.control.plants import run_second_order  # noqa: E402
