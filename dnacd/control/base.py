@@ -23,9 +23,12 @@ Other members:
 - ``snapshot()``: a flat dict of floats/ints for telemetry and status (cheap).
 - ``fault``: True while the last update saw NaN/Inf in inputs, weights or
   output (the output was then zero). Clears on the next good update.
-- ``health()``: a dict with the trainer's state, for the watchdog
-  (``trainer_alive``, ``trainer_busy_s``); controllers without a trainer report
-  it alive and idle.
+- ``health()``: the trainer's state as one :class:`Health` record, for the
+  watchdog and the status; controllers without a trainer report the default
+  (alive and idle). It also supervises the trainer (a few us and syscalls):
+  call it at the health rate, not every step.
+- ``training_in_flight``: ``health().in_flight`` without the supervision, a
+  plain read for per-step use (e.g. timing training windows).
 - ``close()``: releases background resources (trainer worker).
 
 Safety that every controller gets from :class:`ControllerBase`:
@@ -63,6 +66,33 @@ class CommonParams:
         if not (0.0 < self.max_dt_s <= 1.0):
             raise ValueError(f"max_dt_s={self.max_dt_s!r}: must be in (0, 1] s")
 
+
+@dataclass(frozen=True)
+class Health:
+    """The trainer's state, as the watchdog and the status read it.
+
+    trainer_alive: False while the worker is dead or restarting (the watchdog cuts).
+    cycles: training cycles whose weights were applied.
+    restarts: worker restarts so far.
+    busy_s: wall time the current cycle has been running [s] (0.0 when idle;
+    None when unknown, e.g. health() itself failed).
+    in_flight: a full buffer was handed over and its weights are not applied yet.
+    pid: the worker process id (None without a worker process).
+    last_loss: mean smooth-L1 loss of the last applied cycle (None before one).
+    error: why the record is degraded (None when it is not).
+    """
+
+    trainer_alive: bool = True
+    cycles: int = 0
+    restarts: int = 0
+    busy_s: float | None = 0.0
+    in_flight: bool = False
+    pid: int | None = None
+    last_loss: float | None = None
+    error: str | None = None
+
+
+IDLE = Health()  # what a controller without a trainer reports
 
 _ZERO2 = np.zeros(2)
 
@@ -142,9 +172,14 @@ class ControllerBase(ABC):
         d.update(self._snapshot())
         return d
 
-    def health(self) -> dict:
-        """Trainer state for the watchdog."""
-        return {"trainer_alive": True, "trainer_busy_s": 0.0, "trainer_cycles": 0}
+    def health(self) -> Health:
+        """Trainer state for the watchdog and the status."""
+        return IDLE
+
+    @property
+    def training_in_flight(self) -> bool:
+        """A buffer was handed to the trainer and its weights are not applied yet."""
+        return False
 
     def close(self) -> None:
         """Release background resources."""

@@ -42,7 +42,7 @@ B_k = [x_dot_k, x_k, g_hat u_k] with u_k the TOTAL torque the autopilot
 applied. When full, it is handed to the trainer (M/S_b shuffled batches, N_e
 epochs, one Adam step per batch on the smooth-L1 loss between
 W_hat^T Phi(x_k) + g_hat u_k and x_dot_k, W_hat held fixed). The new inner
-weights take effect per :class:`~dnacd.training.trainer.ApplyRule`; then the
+weights take effect per the apply rule (see :mod:`dnacd.control.learner`); then the
 next buffer starts filling (the paper's t_{j-1}: "the time the last update to
 the inner-layer features completed").
 """
@@ -54,9 +54,10 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from dnacd.control.base import CommonParams, ControllerBase
+from dnacd.control.base import IDLE, CommonParams, ControllerBase, Health
 from dnacd.control.features import FeatureNet
-from dnacd.training.trainer import TRAIN_BACKENDS, InnerLayerTraining, TrainJob
+from dnacd.control.learner import (TRAIN_BACKENDS, Learner, LearnerFactory, Replay, learner_spec, need_factory,
+                                   swap_when_due)
 
 
 @dataclass(frozen=True)
@@ -154,16 +155,21 @@ def _sgn(v: float) -> float:
 
 
 class DNAC(ControllerBase):
-    """The paper's controller behind the common contract (see base.py)."""
+    """The paper's controller behind the common contract (see base.py).
+
+    learner_factory builds the inner-layer training (see
+    :mod:`dnacd.control.learner`); required unless train_inner or adapt_outer
+    is off."""
 
     name = "dnac"
 
     def __init__(self, params: DNACParams | None = None, common: CommonParams | None = None,
-                 seed: int = 0, lockstep: bool = False):
+                 seed: int = 0, lockstep: bool = False, learner_factory: LearnerFactory | None = None):
         super().__init__(common)
         self.p = params or DNACParams()
         self.seed = int(seed)
         self.lockstep = bool(lockstep)
+        self._learner_factory = learner_factory
         self._init_state()
 
     # -- state ----------------------------------------------------------------
@@ -174,22 +180,18 @@ class DNAC(ControllerBase):
         self._W = [[0.0, 0.0] for _ in range(self.net.n_out)]
         self.f_hat = (0.0, 0.0)
         self._buf: list = []  # rows [x_dot(2), x(2), g_hat*u_total(2)]
-        self.training: InnerLayerTraining | None = None
+        self.learner: Learner | None = None
         if p.train_inner and p.adapt_outer:
-            self.training = InnerLayerTraining.for_params(p, self.net, self.seed, self.lockstep)
-
-    @property
-    def trainer(self):
-        """The trainer runner (None without inner-layer training)."""
-        return None if self.training is None else self.training.trainer
+            factory = need_factory("dnac", self._learner_factory)
+            self.learner = factory(learner_spec(p, self.seed, self.lockstep), self.net.get_weights)
 
     @property
     def cycles(self) -> int:
-        return 0 if self.training is None else self.training.cycles
+        return 0 if self.learner is None else self.learner.cycles
 
     @property
     def last_loss(self) -> float:
-        return float("nan") if self.training is None else self.training.last_loss
+        return float("nan") if self.learner is None else self.learner.last_loss
 
     @property
     def W(self) -> np.ndarray:
@@ -208,9 +210,9 @@ class DNAC(ControllerBase):
         self._init_state()
 
     def close(self) -> None:
-        if self.training is not None:
-            self.training.close()
-            self.training = None
+        if self.learner is not None:
+            self.learner.close()
+            self.learner = None
 
     # -- fast path --------------------------------------------------------------
     def _step(self, dt_s, adapt, x, x_dot, x_d, x_d_dot, u_total):
@@ -244,14 +246,14 @@ class DNAC(ControllerBase):
                 for w in W:
                     w[0] *= scale
                     w[1] *= scale
-        if self.training is not None:
+        if self.learner is not None:
             self._slow_timescale(x, x_dot, u_total)
         return u0, u1
 
     def _slow_timescale(self, x, x_dot, u_total) -> None:
         t_us = self._last_t_us
-        tr = self.training
-        if tr.in_flight(t_us, self.net):
+        lr = self.learner
+        if swap_when_due(lr, t_us, self.net):
             return  # one buffer in flight; the next fills after it is applied
         g = self.p.g_hat
         buf = self._buf
@@ -260,8 +262,7 @@ class DNAC(ControllerBase):
             self._buf = []
             W = self._W
             self._W = [w[:] for w in W]  # the job keeps the W_hat it was given
-            tr.offer(t_us, lambda cycle: TrainJob(cycle, W, buf, inp_cols=(2, 4), offset_cols=(4, 6),
-                                                  target_cols=(0, 2)))
+            lr.submit(t_us, Replay(W, buf, inp_cols=(2, 4), offset_cols=(4, 6), target_cols=(0, 2)))
 
     # -- contract extras -----------------------------------------------------------
     def _weights_finite(self) -> bool:
@@ -281,19 +282,21 @@ class DNAC(ControllerBase):
             "w_norm": math.sqrt(sum(w0 * w0 + w1 * w1 for w0, w1 in self._W)),
             "trainer_cycles": self.cycles,
             "last_loss": self.last_loss,
-            "last_train_s": self.training.last_train_s if self.training else float("nan"),
+            "last_train_s": self.learner.last_train_s if self.learner else float("nan"),
             "buffer_fill": len(self._buf),
-            "training_pending": bool(self.training and self.training.pending),
+            "training_pending": self.training_in_flight,
         }
 
-    def health(self) -> dict:
-        if self.training is None:
-            return {"trainer_alive": True, "trainer_busy_s": 0.0, "trainer_cycles": 0}
-        return self.training.health()
+    def health(self) -> Health:
+        return IDLE if self.learner is None else self.learner.health()
+
+    @property
+    def training_in_flight(self) -> bool:
+        return self.learner is not None and self.learner.in_flight
 
     def debug_trainer(self, action: str) -> None:
         """Fault injection for tests: the next training job makes the worker
         'crash' (exit) or 'hang' (sleep forever). Process trainer only."""
-        if self.training is None:
+        if self.learner is None:
             raise ValueError("debug_trainer: this controller has no trainer")
-        self.training.debug(action)
+        self.learner.inject_fault(action)

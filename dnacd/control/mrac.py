@@ -38,9 +38,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dnacd.control.base import CommonParams, ControllerBase
+from dnacd.control.base import IDLE, CommonParams, ControllerBase, Health
 from dnacd.control.features import FeatureNet
-from dnacd.training.trainer import TRAIN_BACKENDS, InnerLayerTraining, TrainJob
+from dnacd.control.learner import (TRAIN_BACKENDS, Learner, LearnerFactory, Replay, learner_spec, need_factory,
+                                   swap_when_due)
 
 
 def lyapunov_p(omega: float, zeta: float) -> np.ndarray:
@@ -199,34 +200,34 @@ class MRAC(_RefModelMRAC):
 
 
 class DMRAC(_RefModelMRAC):
-    """Deep MRAC: the MRAC law on retrained DNN features (module docstring)."""
+    """Deep MRAC: the MRAC law on retrained DNN features (module docstring).
+    learner_factory builds the inner-layer training (required; see
+    :mod:`dnacd.control.learner`)."""
 
     name = "dmrac"
 
     def __init__(self, params: DMRACParams | None = None, common: CommonParams | None = None,
-                 seed: int = 0, lockstep: bool = False):
+                 seed: int = 0, lockstep: bool = False, learner_factory: LearnerFactory | None = None):
         p = params or DMRACParams()
         self.seed = int(seed)
         self.net = FeatureNet(p.sizes, p.activations, seed=self.seed)
         self.lockstep = lockstep
+        self._learner_factory = need_factory("dmrac", learner_factory)
         super().__init__(p, common)
         self._init_training()
 
     def _init_training(self) -> None:
         self._buf: list = []
-        self.training = InnerLayerTraining.for_params(self.p, self.net, self.seed, self.lockstep)
-
-    @property
-    def trainer(self):
-        return None if self.training is None else self.training.trainer
+        self.learner: Learner | None = self._learner_factory(learner_spec(self.p, self.seed, self.lockstep),
+                                                              self.net.get_weights)
 
     @property
     def cycles(self) -> int:
-        return self.training.cycles if self.training is not None else 0
+        return self.learner.cycles if self.learner is not None else 0
 
     @property
     def last_loss(self) -> float:
-        return self.training.last_loss if self.training is not None else float("nan")
+        return self.learner.last_loss if self.learner is not None else float("nan")
 
     def n_features(self) -> int:
         return self.net.n_out + 1
@@ -236,8 +237,8 @@ class DMRAC(_RefModelMRAC):
 
     def _after_update(self, z, s, x) -> None:
         t_us = self._last_t_us
-        tr = self.training
-        if tr.in_flight(t_us, self.net):
+        lr = self.learner
+        if swap_when_due(lr, t_us, self.net):
             return
         self._buf.append((*z, *self.nu))  # [z(4), y(2)]
         if len(self._buf) == self.p.memory:
@@ -247,8 +248,7 @@ class DMRAC(_RefModelMRAC):
             # pred = Phi(z) @ W[:n_phi] + W[n_phi] (the bias feature), target = y.
             rows = [r + bias for r in self._buf]
             self._buf = []
-            tr.offer(t_us, lambda cycle: TrainJob(cycle, W, rows, inp_cols=(0, 4), offset_cols=(6, 8),
-                                                  target_cols=(4, 6)))
+            lr.submit(t_us, Replay(W, rows, inp_cols=(0, 4), offset_cols=(6, 8), target_cols=(4, 6)))
 
     def _reset(self) -> None:
         self.close()
@@ -257,9 +257,9 @@ class DMRAC(_RefModelMRAC):
         self._init_training()
 
     def close(self) -> None:
-        if getattr(self, "training", None) is not None:
-            self.training.close()
-            self.training = None
+        if getattr(self, "learner", None) is not None:
+            self.learner.close()
+            self.learner = None
 
     def _weights_finite(self) -> bool:
         return super()._weights_finite() and self.net.finite()
@@ -267,14 +267,16 @@ class DMRAC(_RefModelMRAC):
     def _snapshot(self) -> dict:
         d = super()._snapshot()
         d.update({"trainer_cycles": self.cycles, "last_loss": self.last_loss, "buffer_fill": len(self._buf),
-                  "training_pending": bool(self.training and self.training.pending)})
+                  "training_pending": self.training_in_flight})
         return d
 
-    def health(self) -> dict:
-        if self.training is None:
-            return {"trainer_alive": True, "trainer_busy_s": 0.0, "trainer_cycles": 0}
-        return self.training.health()
+    def health(self) -> Health:
+        return IDLE if self.learner is None else self.learner.health()
+
+    @property
+    def training_in_flight(self) -> bool:
+        return self.learner is not None and self.learner.in_flight
 
     def debug_trainer(self, action: str) -> None:
         """Fault injection for tests (see DNAC.debug_trainer)."""
-        self.training.debug(action)
+        self.learner.inject_fault(action)

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from dnacd.control.base import Health
+
 REASONS = (
     "operator",          # an operator asked (CLI / control socket); clears on resume
     "link_lost",         # the transport is down (serial unplugged); clears when reopened
@@ -31,8 +33,8 @@ REASONS = (
     "disarmed",          # the autopilot's HEARTBEAT says disarmed
     "bad_input",         # non-finite / out-of-range ATTITUDE; clears at the next valid one
     "controller_fault",  # controller.fault after an update; clears at the next valid ATTITUDE
-    "trainer_dead",      # controller.health()["trainer_alive"] is False
-    "trainer_hang",      # controller.health()["trainer_busy_s"] > hang_timeout_s
+    "trainer_dead",      # controller.health().trainer_alive is False
+    "trainer_hang",      # controller.health().busy_s > hang_timeout_s
     "overrun",           # >= overrun_limit of the last overrun_window steps over step_budget_us
     "saturation",        # offset at the authority limit longer than saturation_s
     "tracking_error",    # |x - x_d| above tracking_error_deg longer than tracking_error_s
@@ -189,10 +191,10 @@ class Watchdog:
         self._overrun_i = (i + 1) % len(self._overruns)
         self._flag["overrun"] = self._overrun_n >= self.p.overrun_limit
 
-    def trainer(self, health: dict) -> None:
-        """controller.health(): trainer_alive (bool), trainer_busy_s [s]."""
-        self._flag["trainer_dead"] = not health.get("trainer_alive", True)
-        self._flag["trainer_hang"] = float(health.get("trainer_busy_s", 0.0) or 0.0) > self.p.hang_timeout_s
+    def trainer(self, health: Health) -> None:
+        """controller.health(): trainer_alive, busy_s [s] (None counts as idle)."""
+        self._flag["trainer_dead"] = not health.trainer_alive
+        self._flag["trainer_hang"] = float(health.busy_s or 0.0) > self.p.hang_timeout_s
 
     def link(self, up: bool) -> None:
         """The transport is up (False: serial device lost)."""

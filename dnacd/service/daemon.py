@@ -25,6 +25,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from dnacd.config import Config, ConfigError
+from dnacd.control.base import Health
 from dnacd.link.codec import Codec
 from dnacd.link.endpoint import parse_endpoint
 from dnacd.link.stats import LinkStats
@@ -223,14 +224,12 @@ class Daemon:
         else:
             p50 = p99 = 0.0
         ctrl = self.controller
-        health = {}
-        snap = {}
+        health = Health(busy_s=None)  # no controller yet
         if ctrl is not None:
             try:
                 health = ctrl.health()
-                snap = ctrl.snapshot()
             except Exception as e:  # status must answer even if the controller is broken
-                health = {"trainer_alive": False, "error": str(e)}
+                health = Health(trainer_alive=False, busy_s=None, error=str(e))
         link = {"endpoint": self.cfg.link.endpoint, "bound": self.bound,
                 "connected": self._connected(now), "signing": bool(self.codec and self.codec.signing),
                 "signing_required": bool(self.cfg.link.signing_required),
@@ -248,12 +247,12 @@ class Daemon:
                      "latency_us": {"p50": round(p50, 1), "p99": round(p99, 1),
                                     "max": round(self._lat_max_ns / 1000.0, 1)},
                      "overruns": self.overruns},
-            "trainer": {"cycles": int(health.get("trainer_cycles", snap.get("trainer_cycles", 0)) or 0),
-                        "pid": getattr(getattr(ctrl, "trainer", None), "pid", None),
-                        "last_loss": _num_or_none(snap.get("last_loss")),
-                        "alive": bool(health.get("trainer_alive", True)),
-                        "restarts": int(health.get("trainer_restarts", 0) or 0),
-                        "busy_s": _num_or_none(health.get("trainer_busy_s")),
+            "trainer": {"cycles": health.cycles,
+                        "pid": health.pid,
+                        "last_loss": _num_or_none(health.last_loss),
+                        "alive": health.trainer_alive,
+                        "restarts": health.restarts,
+                        "busy_s": _num_or_none(health.busy_s),
                         "windows_fcu_us": [list(w) for w in self._train_windows]},
             "vehicle": {"armed": self._ap_armed, "t_fcu_us": vs.t_us, "reboots": vs.reboots,
                         "out_of_order": vs.out_of_order, "invalid_attitude": vs.invalid_attitude,
@@ -306,11 +305,11 @@ class Daemon:
 
     # -- start/stop ------------------------------------------------------------------
     def _build_controller(self) -> None:
-        from dnacd.control import make_controller
+        from dnacd.training.build import build_controller
         c = self.cfg.controller
         try:
-            self.controller = make_controller(c.name, self.cfg.params_for(c.name), authority=c.authority,
-                                              max_dt_s=c.max_dt_s, seed=c.seed, lockstep=c.lockstep)
+            self.controller = build_controller(c.name, self.cfg.params_for(c.name), authority=c.authority,
+                                               max_dt_s=c.max_dt_s, seed=c.seed, lockstep=c.lockstep)
         except ValueError as e:
             raise ConfigError(f"[controller.{c.name}]: {e}") from None
 
@@ -456,11 +455,11 @@ class Daemon:
         try:
             h = self.controller.health()
         except Exception as e:
-            h = {"trainer_alive": False}
+            h = Health(trainer_alive=False, error=str(e))
             log.debug("controller.health() failed: %s", e)
         self.wd.trainer(h)
         if self._tel_on:
-            cycles = h.get("trainer_cycles", 0)
+            cycles = h.cycles
             if cycles > self._tel_cycles:
                 self._tel_cycles = cycles
                 try:
@@ -609,8 +608,7 @@ class Daemon:
         if wd.authority > 0.0:
             u = ctrl.update(t_us, vs.x, vs.x_dot, vs.x_d, vs.x_d_dot, vs.u_total)
             wd.output(t_us, u[0], u[1], self.authority_limit, ctrl.fault)
-            tr = getattr(ctrl, "trainer", None)
-            busy = tr is not None and tr.pending is not None
+            busy = ctrl.training_in_flight  # (health() supervises: too costly per step)
             if busy is not self._train_busy:  # a training cycle started or ended at this step
                 self._train_busy = busy
                 if busy:

@@ -82,15 +82,15 @@ def main() -> int:
     import numpy as np
     import torch
 
-    from dnacd.control import make_controller
+    from dnacd.training.build import build_controller
 
-    c = make_controller("dnac", {}, lockstep=True, seed=1)
+    c = build_controller("dnac", {}, lockstep=True, seed=1)
     rng = np.random.default_rng(0)
     for k in range(1000):  # 4 s of 250 Hz samples: several replay buffers of M = 100
         x = rng.normal(0, 0.1, 2)
         u = c.update(k * 4000, x, rng.normal(0, 0.5, 2), np.zeros(2), np.zeros(2), rng.normal(0, 0.1, 2))
         assert np.all(np.isfinite(u))
-    out["trainer_cycles"] = int(c.health().get("trainer_cycles", 0))
+    out["trainer_cycles"] = c.health().cycles
     out["last_loss"] = c.snapshot().get("last_loss")
     out["torch"] = torch.__version__
     c.close()

@@ -2,14 +2,14 @@
 
 import pytest
 
-from dnacd.control import make_controller
+from dnacd.training.build import build_controller
 
 from .plants import run_first_order, run_second_order
 
 
 @pytest.fixture(scope="module")
 def feedback_only_rms():
-    c = make_controller("dnac_feedback", seed=1)
+    c = build_controller("dnac_feedback", seed=1)
     rms, _ = run_first_order(c)
     return rms
 
@@ -28,7 +28,7 @@ def test_dnac_tracks_well_below_the_loop_without_f_hat(name, sign, feedback_only
     params = {"outer_sign": sign}
     if name == "dnac":
         params["trainer"] = "inline"
-    c = make_controller(name, params, seed=1)
+    c = build_controller(name, params, seed=1)
     rms, outs = run_first_order(c)
     c.close()
     well_below = rms < (0.25 if name == "dnac" else 0.5) * feedback_only_rms
@@ -45,7 +45,7 @@ def test_baselines_reduce_a_matched_disturbance_on_an_autopilot_like_loop():
     rms = {}
     for name in ("none", "mrac", "dmrac", "dnac"):
         params = {"trainer": "inline"} if name in ("dmrac", "dnac") else {}
-        c = make_controller(name, params, seed=1)
+        c = build_controller(name, params, seed=1)
         rms[name] = run_second_order(c)
         c.close()
     assert rms["mrac"] < 0.9 * rms["none"], rms

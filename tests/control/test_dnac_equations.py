@@ -5,14 +5,16 @@ import pytest
 import torch
 
 from dnacd.control import make_controller
+from dnacd.control.base import Health
 from dnacd.control.dnac import DNAC, DNACParams
 from dnacd.control.features import FeatureNet
-from dnacd.training.trainer import (TorchTrainerCore, TrainConfig, TrainJob, batch_plan,
-                                   smooth_l1)
+from dnacd.training.build import build_controller, make_learner
+from dnacd.training.core_torch import TorchTrainerCore
+from dnacd.training.jobs import TrainConfig, TrainJob, batch_plan, smooth_l1
 
 
 def inline(**kw):
-    return DNAC(DNACParams(trainer="inline", **kw), seed=3)
+    return DNAC(DNACParams(trainer="inline", **kw), seed=3, learner_factory=make_learner)
 
 
 def test_features_have_the_papers_shapes_and_activations():
@@ -137,14 +139,14 @@ def test_batch_plan_shuffles_m_over_sb_batches_n_e_times():
 def test_replay_buffer_holds_total_torque_times_g_hat_and_weights_swap_after_apply_delay():
     c = inline(memory=20, batch_size=10, apply_delay_ms=20.0)
     seen = {}
-    orig = c.trainer.submit
+    orig = c.learner.submit
 
-    def spy(job):
-        seen["job"] = job
+    def spy(t_us, replay):
+        seen["job"] = replay
         seen["W_now"] = c.W
-        orig(job)
+        orig(t_us, replay)
 
-    c.trainer.submit = spy
+    c.learner.submit = spy
     w0 = c.net.get_weights()
     c.W = np.full((8, 2), 0.1)  # non-zero W_hat so the inner layers get a gradient
     for k in range(20):
@@ -168,18 +170,30 @@ def test_replay_buffer_holds_total_torque_times_g_hat_and_weights_swap_after_app
 
 def test_make_controller_names_bad_keys_and_values():
     with pytest.raises(ValueError, match="unknown key 'gain'"):
-        make_controller("dnac", {"gain": 3})
+        build_controller("dnac", {"gain": 3})
     with pytest.raises(ValueError, match="K"):
-        make_controller("dnac", {"K": "ten"})
+        build_controller("dnac", {"K": "ten"})
     with pytest.raises(ValueError, match="memory"):
-        make_controller("dnac", {"memory": 90, "batch_size": 20, "trainer": "inline"})
+        build_controller("dnac", {"memory": 90, "batch_size": 20, "trainer": "inline"})
     with pytest.raises(ValueError, match="must be one of"):
-        make_controller("pid")
+        build_controller("pid")
     with pytest.raises(ValueError, match="trainer="):
-        make_controller("dnac", {"trainer": "gpu"})
+        build_controller("dnac", {"trainer": "gpu"})
 
 
 def test_paper_defaults():
     p = DNACParams()
     assert (p.K, p.K_s, p.g_hat, p.gamma_w, p.memory, p.batch_size, p.epochs) == (10, 0.001, 100, 10, 100, 20, 5)
     assert p.sizes == (2, 3, 4, 8) and p.activations == ("tanh", "logsigmoid", "tanh")
+
+
+def test_a_learning_controller_needs_a_learner_and_the_others_report_idle_health():
+    """dnacd.control trains nothing itself: dnac and dmrac without a learner
+    factory are refused; controllers without inner training report Health()."""
+    for name in ("dnac", "dmrac"):
+        with pytest.raises(ValueError, match="learner_factory"):
+            make_controller(name, {"trainer": "inline"})
+    for name in ("none", "mrac", "dnac_outer", "dnac_feedback"):
+        c = make_controller(name)
+        assert c.health() == Health() and c.health().busy_s == 0.0 and not c.training_in_flight
+        c.close()

@@ -1,4 +1,4 @@
-"""dnacd.training.train_numpy: the numpy training cycle equals torch's (the reference)."""
+"""dnacd.training.core_numpy: the numpy training cycle equals torch's (the reference)."""
 
 import subprocess
 import sys
@@ -6,10 +6,12 @@ import sys
 import numpy as np
 import pytest
 
-from dnacd.control import make_controller
 from dnacd.control.features import FeatureNet
-from dnacd.training.train_numpy import NumpyTrainerCore
-from dnacd.training.trainer import TorchTrainerCore, TrainConfig, TrainJob, make_core
+from dnacd.training.backends import make_core
+from dnacd.training.build import build_controller
+from dnacd.training.core_numpy import NumpyTrainerCore
+from dnacd.training.core_torch import TorchTrainerCore
+from dnacd.training.jobs import TrainConfig, TrainJob
 
 ACT_SETS = [("tanh", "logsigmoid", "tanh"), ("sigmoid", "relu", "linear"), ("tanh", "tanh", "tanh")]
 
@@ -68,16 +70,16 @@ def test_the_backend_is_chosen_by_name_and_a_bad_name_is_named():
     assert isinstance(make_core(TrainConfig(backend="numpy"), FeatureNet().get_weights()), NumpyTrainerCore)
     assert isinstance(make_core(TrainConfig(backend="torch"), FeatureNet().get_weights()), TorchTrainerCore)
     with pytest.raises(ValueError, match="train_backend='jax'"):
-        make_controller("dnac", {"train_backend": "jax", "trainer": "inline"})
+        build_controller("dnac", {"train_backend": "jax", "trainer": "inline"})
     with pytest.raises(ValueError, match="train_backend='jax'"):
-        make_controller("dmrac", {"train_backend": "jax", "trainer": "inline"})
+        build_controller("dmrac", {"train_backend": "jax", "trainer": "inline"})
 
 
 def test_dnac_closed_loop_is_the_same_with_either_backend():
     """The controller's outputs over 3 training cycles agree to rounding."""
     outs = {}
     for backend in ("numpy", "torch"):
-        c = make_controller("dnac", {"trainer": "inline", "train_backend": backend}, seed=5, lockstep=True)
+        c = build_controller("dnac", {"trainer": "inline", "train_backend": backend}, seed=5, lockstep=True)
         x = np.array([0.05, -0.03])
         xd = np.zeros(2)
         us = []
@@ -95,7 +97,8 @@ def test_dnac_closed_loop_is_the_same_with_either_backend():
 
 def test_the_numpy_backend_never_imports_torch():
     code = ("import sys, numpy as np\n"
-            "from dnacd.training.trainer import TrainConfig, TrainJob, make_core\n"
+            "from dnacd.training.backends import make_core\n"
+            "from dnacd.training.jobs import TrainConfig, TrainJob\n"
             "from dnacd.control.features import FeatureNet\n"
             "core = make_core(TrainConfig(), FeatureNet().get_weights())\n"
             "rows = np.random.default_rng(0).normal(size=(100, 6))\n"

@@ -2,6 +2,7 @@
 
 import pytest
 
+from dnacd.control.base import Health
 from dnacd.core.watchdog import CUT, ENGAGED, RAMPING, REASONS, Watchdog, WatchdogParams
 
 P = WatchdogParams(hold_s=0.1, ramp_s=0.2, heartbeat_timeout_s=1.5, saturation_s=0.5,
@@ -177,13 +178,13 @@ def test_tracking_error_longer_than_limit():
 def test_trainer_dead_and_hang():
     f = Feed()
     f.engage()
-    f.wd.trainer({"trainer_alive": False, "trainer_busy_s": 0.0})
+    f.wd.trainer(Health(trainer_alive=False, busy_s=0.0))
     f.step(1)
     expect_cut(f, "trainer_dead")
-    f.wd.trainer({"trainer_alive": True, "trainer_busy_s": 0.0})
+    f.wd.trainer(Health(trainer_alive=True, busy_s=0.0))
     recovers(f)
     f.edges.clear()
-    f.wd.trainer({"trainer_alive": True, "trainer_busy_s": 2.5})
+    f.wd.trainer(Health(trainer_alive=True, busy_s=2.5))
     f.step(1)
     assert f.wd.state == CUT and f.wd.last_cut_reason == "trainer_hang" and f.edges[0] == "trainer_hang"
 

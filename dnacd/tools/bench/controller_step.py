@@ -16,14 +16,16 @@ import time
 
 import numpy as np
 
-from dnacd.control import CONTROLLER_NAMES, make_controller
-from dnacd.training.trainer import InlineTrainer, TrainConfig, TrainJob
+from dnacd.control import CONTROLLER_NAMES
 from dnacd.control.features import FeatureNet
+from dnacd.training.build import build_controller
+from dnacd.training.jobs import TrainConfig, TrainJob
+from dnacd.training.supervisor import InlineTrainer
 
 
 def bench_controller(name: str, steps: int) -> tuple[float, float, float]:
     params = {"trainer": "process"} if name in ("dnac", "dmrac") else {}
-    c = make_controller(name, params, seed=1)
+    c = build_controller(name, params, seed=1)
     rng = np.random.default_rng(0)
     times = np.empty(steps)
     handoff = np.zeros(steps, dtype=bool)  # steps that handed a full buffer to the trainer
@@ -33,14 +35,13 @@ def bench_controller(name: str, steps: int) -> tuple[float, float, float]:
             t_us += 4000
             ph = 2 * math.pi * 0.5 * t_us * 1e-6
             x = (0.1 * math.sin(ph) + 0.01 * rng.standard_normal(), 0.05 * math.cos(ph))
-            trainer = getattr(c, "trainer", None)
-            before = trainer.pending if trainer is not None else None
+            before = c.training_in_flight
             t0 = time.perf_counter_ns()
             c.update(t_us, x, (0.05, -0.02), (0.1 * math.sin(ph + 0.2), 0.0), (0.0, 0.0), (0.02, -0.01))
             dt = time.perf_counter_ns() - t0
             if i >= 500:
                 times[i - 500] = dt
-                handoff[i - 500] = trainer is not None and trainer.pending is not None and before is None
+                handoff[i - 500] = c.training_in_flight and not before
     finally:
         c.close()
     times /= 1000.0

@@ -17,7 +17,7 @@ import sys
 # The analytic plants are the test suite's (tests/control/plants.py): run from a checkout.
 from tests.control.plants import run_second_order  # noqa: E402
 
-from dnacd.control import make_controller  # noqa: E402
+from dnacd.training.build import build_controller  # noqa: E402
 
 SWEEPS = {
     "mrac": ("gamma", [0.2, 0.6, 2.0, 6.0, 20.0]),
@@ -27,7 +27,7 @@ SWEEPS = {
 
 
 def main() -> None:
-    base = run_second_order(make_controller("none"))
+    base = run_second_order(build_controller("none"))
     print(f"none: rms {base:.4f} rad")
     for name, (key, values) in SWEEPS.items():
         row = []
@@ -35,7 +35,7 @@ def main() -> None:
             params = {key: v}
             if name != "mrac":
                 params["trainer"] = "inline"
-            c = make_controller(name, params, seed=1)
+            c = build_controller(name, params, seed=1)
             row.append((run_second_order(c), v))
             c.close()
         best = min(row)

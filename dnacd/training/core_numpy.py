@@ -1,4 +1,4 @@
-"""The training cycle in numpy: the same math as :class:`~.trainer.TorchTrainerCore`.
+"""The training cycle in numpy: the same math as :class:`~.core_torch.TorchTrainerCore`.
 
 Contract: identical to the torch core (``train(job) -> TrainResult``,
 ``get_weights``, ``set_weights``): the same batch plan, the same forward pass
@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from dnacd.control.features import activate as _forward
-from dnacd.training.trainer import TrainConfig, TrainJob, TrainResult, batch_plan
+from dnacd.training.jobs import TrainConfig, TrainJob, TrainResult, batch_plan
 
 _BETA1, _BETA2, _EPS = 0.9, 0.999, 1e-8  # torch.optim.Adam defaults
 
