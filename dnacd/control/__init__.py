@@ -9,6 +9,9 @@ ConfigError (a ValueError) naming the key, the value and what is allowed.
 
 Importing this package loads no numpy: the implementations are imported by
 :func:`make_controller`, so the configuration can be checked without them.
+The learning controllers (dmrac, dnac) also need a learner factory (see
+learner.py): this package trains nothing itself;
+:func:`dnacd.training.build.build_controller` passes the default one.
 """
 
 from __future__ import annotations
@@ -49,12 +52,14 @@ def controller_params(name: str, params: dict | Params | None = None) -> Params:
 
 
 def make_controller(name: str, params: dict | Params | None = None, *, authority: float = 0.2,
-                    max_dt_s: float = 0.05, seed: int = 0, lockstep: bool = False):
+                    max_dt_s: float = 0.05, seed: int = 0, lockstep: bool = False, learner_factory=None):
     """Build the controller ``name`` with ``params`` (its own section's keys, or its dataclass).
 
     authority: output clamp [normalized torque]; max_dt_s: adaptation dt bound [s];
     seed: RNG seed for random inner weights; lockstep: True makes background
-    training deterministic (the step at the apply deadline waits for the trainer).
+    training deterministic (the step at the apply deadline waits for the trainer);
+    learner_factory: builds the inner-layer training of dnac and dmrac (a
+    ValueError without one when the controller trains; see learner.py).
     """
     p = controller_params(name, params)
     common = CommonParams(authority=authority, max_dt_s=max_dt_s)
@@ -65,13 +70,13 @@ def make_controller(name: str, params: dict | Params | None = None, *, authority
     if isinstance(p, DNACParams):
         from dnacd.control.dnac import DNAC
 
-        c = DNAC(p, common, seed=seed, lockstep=lockstep)
+        c = DNAC(p, common, seed=seed, lockstep=lockstep, learner_factory=learner_factory)
         c.name = name
         return c
     if isinstance(p, DMRACParams):
         from dnacd.control.mrac import DMRAC
 
-        return DMRAC(p, common, seed=seed, lockstep=lockstep)
+        return DMRAC(p, common, seed=seed, lockstep=lockstep, learner_factory=learner_factory)
     from dnacd.control.mrac import MRAC
 
     return MRAC(p, common)

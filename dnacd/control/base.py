@@ -23,9 +23,12 @@ Other members:
 - ``snapshot()``: a flat dict of floats/ints for telemetry and status (cheap).
 - ``fault``: True while the last update saw NaN/Inf in inputs, weights or
   output (the output was then zero). Clears on the next good update.
-- ``health()``: a dict with the trainer's state, for the watchdog
-  (``trainer_alive``, ``trainer_busy_s``); controllers without a trainer report
-  it alive and idle.
+- ``health()``: the trainer's state as one :class:`Health` record, for the
+  watchdog and the status; controllers without a trainer report the default
+  (alive and idle). It also supervises the trainer (a few us and syscalls):
+  call it at the health rate, not every step.
+- ``training_in_flight``: ``health().in_flight`` without the supervision, a
+  plain read for per-step use (e.g. timing training windows).
 - ``close()``: releases background resources (trainer worker).
 
 Safety that every controller gets from :class:`ControllerBase`:
@@ -44,9 +47,11 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from dnacd.control.health import IDLE, Health
 from dnacd.control.params import CommonParams
 
-__all__ = ["CommonParams", "ControllerBase"]
+__all__ = ["IDLE", "CommonParams", "ControllerBase", "Health"]
+
 
 _ZERO2 = np.zeros(2)
 
@@ -126,9 +131,14 @@ class ControllerBase(ABC):
         d.update(self._snapshot())
         return d
 
-    def health(self) -> dict:
-        """Trainer state for the watchdog."""
-        return {"trainer_alive": True, "trainer_busy_s": 0.0, "trainer_cycles": 0}
+    def health(self) -> Health:
+        """Trainer state for the watchdog and the status."""
+        return IDLE
+
+    @property
+    def training_in_flight(self) -> bool:
+        """A buffer was handed to the trainer and its weights are not applied yet."""
+        return False
 
     def close(self) -> None:
         """Release background resources."""

@@ -30,12 +30,12 @@ def _activations() -> tuple:
 
 
 def _trainer_modes() -> tuple:
-    from dnacd.training.trainer import TRAINER_MODES
+    from dnacd.control.learner import TRAINER_MODES
     return TRAINER_MODES
 
 
 def _train_backends() -> tuple:
-    from dnacd.training.trainer import TRAIN_BACKENDS
+    from dnacd.control.learner import TRAIN_BACKENDS
     return TRAIN_BACKENDS
 
 

@@ -31,6 +31,7 @@ import numpy as np
 
 from dnacd.core.samples import (ATTITUDE, ATTITUDE_TARGET, LOCAL_POSITION, TORQUE, Attitude, AttitudeTarget, Beat,
                                 Heartbeat, LocalPosition, Offset, StatusText, StreamAck, StreamRequest, Torque)
+from dnacd.control.health import Health
 from dnacd.core.attitude import euler_to_quat
 from dnacd.core.state import INVALID, OUT_OF_ORDER, REBOOT, VehicleState
 from dnacd.core.streams import StreamRequests
@@ -386,8 +387,7 @@ class DaemonCore:
 
     # -- controller health and telemetry ------------------------------------------------------
     def _training_window(self, t_us: int) -> None:
-        tr = getattr(self.controller, "trainer", None)
-        busy = tr is not None and tr.pending is not None
+        busy = self.controller.training_in_flight  # (health() supervises: too costly per step)
         if busy is not self._train_busy:  # a training cycle started or ended at this step
             self._train_busy = busy
             if busy:
@@ -400,11 +400,11 @@ class DaemonCore:
         try:
             h = self.controller.health()
         except Exception as e:
-            h = {"trainer_alive": False}
+            h = Health(trainer_alive=False, error=str(e))
             log.debug("controller.health() failed: %s", e)
         self.wd.trainer(h)
         if self._obs_on:
-            cycles = h.get("trainer_cycles", 0)
+            cycles = h.cycles
             if cycles > self._obs_cycles:
                 self._obs_cycles = cycles
                 try:
@@ -441,12 +441,10 @@ class DaemonCore:
         else:
             p50 = p99 = 0.0
         ctrl = self.controller
-        health, snap = {}, {}
         try:
             health = ctrl.health()
-            snap = ctrl.snapshot()
         except Exception as e:  # status must answer even if the controller is broken
-            health = {"trainer_alive": False, "error": str(e)}
+            health = Health(trainer_alive=False, busy_s=None, error=str(e))
         vs = self.vstate
         return {
             "controller": ctrl.name,
@@ -455,12 +453,12 @@ class DaemonCore:
                      "latency_us": {"p50": round(p50, 1), "p99": round(p99, 1),
                                     "max": round(self._lat_max_ns / 1000.0, 1)},
                      "overruns": self.overruns},
-            "trainer": {"cycles": int(health.get("trainer_cycles", snap.get("trainer_cycles", 0)) or 0),
-                        "pid": getattr(getattr(ctrl, "trainer", None), "pid", None),
-                        "last_loss": _num_or_none(snap.get("last_loss")),
-                        "alive": bool(health.get("trainer_alive", True)),
-                        "restarts": int(health.get("trainer_restarts", 0) or 0),
-                        "busy_s": _num_or_none(health.get("trainer_busy_s")),
+            "trainer": {"cycles": health.cycles,
+                        "pid": health.pid,
+                        "last_loss": _num_or_none(health.last_loss),
+                        "alive": health.trainer_alive,
+                        "restarts": health.restarts,
+                        "busy_s": _num_or_none(health.busy_s),
                         "windows_fcu_us": [list(w) for w in self.train_windows]},
             "vehicle": {"armed": self.armed, "t_fcu_us": vs.t_us, "reboots": vs.reboots,
                         "out_of_order": vs.out_of_order, "invalid_attitude": vs.invalid_attitude,

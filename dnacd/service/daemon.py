@@ -45,11 +45,11 @@ def _wake_up(fut: asyncio.Future) -> None:
 def build_controller(cfg: Config):
     """The configured controller (blocking: a trainer worker may take seconds
     to import torch). Raises ConfigError for a bad [controller.<name>] table."""
-    from dnacd.control import make_controller
+    from dnacd.training.build import build_controller as build
     c = cfg.controller
     try:
-        return make_controller(c.name, cfg.params_for(c.name), authority=c.authority,
-                               max_dt_s=c.max_dt_s, seed=c.seed, lockstep=c.lockstep)
+        return build(c.name, cfg.params_for(c.name), authority=c.authority,
+                     max_dt_s=c.max_dt_s, seed=c.seed, lockstep=c.lockstep)
     except ValueError as e:
         raise ConfigError(f"[controller.{c.name}]: {e}") from None
 
