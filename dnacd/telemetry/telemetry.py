@@ -167,10 +167,15 @@ class Telemetry(Producer):
             sink = f"{sink}; worker failed: {wp.dead}"
         rc = wp.exit_code()
         last_error = self._last_error or w.get("last_error")
-        if rc is not None and wp.dead is None and not wp.closing and last_error is None:
-            # The worker exited between two sender polls: say so now rather than
-            # report "not alive" with no reason; the sender's verdict follows.
-            last_error = f"telemetry worker pid {wp.pid} exited (exit code {rc}); not yet handled"
+        # The worker exited between two sender polls: report it as failed now (sink,
+        # reason, error count) rather than "not alive" with no reason; the sender's
+        # verdict follows and takes the pending error's place in the count.
+        unhandled = rc is not None and wp.dead is None and not wp.closing
+        if unhandled:
+            why = f"telemetry worker pid {wp.pid} exited (exit code {rc})"
+            sink = f"{sink}; worker failed: {why}"
+            if last_error is None:
+                last_error = f"{why}; not yet handled"
         return {
             "mode": self.mode,
             "sink": sink,
@@ -179,7 +184,7 @@ class Telemetry(Producer):
             "dropped_rows": self.dropped() + wp.lost_rows + w.get("failed_rows", 0),
             "dropped_batches": wp.dropped_batches,
             "flushes": self._flushes,
-            "errors": self._errors + w.get("errors", 0),
+            "errors": self._errors + w.get("errors", 0) + (1 if unhandled else 0),
             "last_error": last_error,
             "pending_rows": self.pending() + wp.in_flight(),
             "bad_rows": self._sanitizer.bad_rows + self.bad_inputs,
