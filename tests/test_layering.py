@@ -11,6 +11,9 @@ PKG = Path(dnacd.__file__).parent
 # The controllers are pure computation: no processes, threads, signals, event
 # loop or MAVLink (the learner they are given does the background work).
 CONTROL_FORBIDDEN = ("multiprocessing", "signal", "threading", "asyncio", "pymavlink")
+# The core too, and no sockets or subprocesses: it is fed samples and returns commands.
+CORE_FORBIDDEN = CONTROL_FORBIDDEN + ("socket", "subprocess", "selectors")
+LEAF = "dnacd.core.params"
 # The training data and the cores run anywhere (inline, thread, worker): pure too.
 TRAINING_PURE = ("jobs.py", "core_numpy.py", "core_torch.py", "backends.py", "apply.py")
 
@@ -64,12 +67,78 @@ def test_control_imports_no_process_thread_signal_asyncio_or_mavlink():
 
 
 def test_control_imports_nothing_of_dnacd_outside_control():
+    # dnacd.core.params is the parameter-declaration leaf (it imports nothing of dnacd).
     bad = {}
     for p in sorted((PKG / "control").rglob("*.py")):
-        names = [n for n in imports_of(p) if n.startswith("dnacd.") and not n.startswith("dnacd.control")]
+        names = [n for n in imports_of(p) if n.startswith("dnacd.") and not n.startswith("dnacd.control")
+                 and not n.startswith(LEAF)]
         if names:
             bad[module_name(p)] = sorted(names)
     assert bad == {}
+
+
+def test_the_parameter_leaf_imports_nothing_of_dnacd():
+    assert [n for n in imports_of(PKG / "core" / "params.py") if n.startswith("dnacd")] == []
+
+
+def dnacd_imports(layer: str) -> dict[str, list[str]]:
+    """module -> the dnacd modules it imports, for every module under dnacd/<layer>."""
+    return {module_name(p): sorted(n for n in imports_of(p) if n.startswith("dnacd."))
+            for p in sorted((PKG / layer).rglob("*.py"))}
+
+
+def outside(imports: dict[str, list[str]], allowed: tuple[str, ...]) -> dict[str, list[str]]:
+    bad = {m: [n for n in names if not n.startswith(allowed)] for m, names in imports.items()}
+    return {m: n for m, n in bad.items() if n}
+
+
+def test_core_is_pure_and_sees_only_control_below_it():
+    # The core decides: no event loop, sockets, processes, threads, signals or MAVLink.
+    files = sorted((PKG / "core").rglob("*.py"))
+    assert len(files) >= 7
+    bad = {module_name(p): hits(imports_of(p), CORE_FORBIDDEN) for p in files}
+    assert {m: h for m, h in bad.items() if h} == {}
+    assert outside(dnacd_imports("core"), ("dnacd.core", "dnacd.control")) == {}
+
+
+def test_link_knows_nothing_of_the_controllers_or_the_shell():
+    assert outside(dnacd_imports("link"), ("dnacd.link", "dnacd.core.samples", "dnacd.core.attitude")) == {}
+
+
+def test_training_and_telemetry_stay_below_the_shell():
+    for layer in ("training", "telemetry"):
+        bad = {m: hits(set(n), ("dnacd.service", "dnacd.tools")) for m, n in dnacd_imports(layer).items()}
+        assert {m: h for m, h in bad.items() if h} == {}, layer
+
+
+def test_the_onboard_daemon_needs_no_ground_tools():
+    bad = {m: hits(set(n), ("dnacd.tools",)) for m, n in dnacd_imports("service").items()}
+    assert {m: h for m, h in bad.items() if h} == {}
+
+
+def test_sim_link_imports_nothing_of_dnacd():
+    root = PKG.parent / "sim_link"
+    files = sorted(root.rglob("*.py"))
+    assert len(files) >= 15
+    bad = {}
+    for p in files:
+        rel = p.relative_to(PKG.parent).with_suffix("")
+        pkg = ".".join(rel.parts[:-1] if rel.name != "__init__" else rel.parts)
+        h = hits(imports_of(p, pkg), ("dnacd",))
+        if h:
+            bad[str(rel)] = h
+    assert bad == {}
+
+
+def test_the_rules_fail_on_a_violation(tmp_path):
+    # The checks above can fail: a core module importing asyncio, a link module importing a controller.
+    core_mod = tmp_path / "bad_core.py"
+    core_mod.write_text("def f():\n    import asyncio\n")
+    assert hits(imports_of(core_mod, "dnacd.core"), CORE_FORBIDDEN) == ["asyncio"]
+    link_mod = tmp_path / "bad_link.py"
+    link_mod.write_text("from dnacd.control.dnac import DNAC\n")
+    names = {"dnacd.link.bad": sorted(n for n in imports_of(link_mod, "dnacd.link") if n.startswith("dnacd."))}
+    assert outside(names, ("dnacd.link", "dnacd.core.samples")) != {}
 
 
 def test_training_data_and_cores_are_pure():

@@ -33,7 +33,7 @@ from urllib.parse import quote
 
 import rerun as rr
 
-from dnacd.service.ports import free_port
+from dnacd.link.ports import free_port
 from dnacd.telemetry.config import TelemetryConfig, TelemetryError
 
 log = logging.getLogger("dnacd.telemetry")

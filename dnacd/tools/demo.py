@@ -22,7 +22,7 @@ import sys
 import tempfile
 import time
 
-from dnacd.service.ports import free_port
+from dnacd.link.ports import free_port
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from dnacd.service.ports import free_port
+from dnacd.link.ports import free_port
 from tests.daemon.dproc import DaemonProc, base_config, write_config
 from tests.helpers.simproc import SimProc
 

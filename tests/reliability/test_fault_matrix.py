@@ -25,7 +25,7 @@ import time
 
 import pytest
 
-from dnacd.service.ports import free_port
+from dnacd.link.ports import free_port
 from tests.daemon.dproc import LinkedPtys
 
 from .rig import (HOLD_S, PERIOD_US, Row, check_cut_reached, check_limit, check_ramps, cuts_before,

@@ -23,7 +23,7 @@ import pytest
 
 from dnacd.config import ConfigError, load_config
 from dnacd.service.ctlsock import parse_mode
-from dnacd.service.ports import free_port
+from dnacd.link.ports import free_port
 from tests.daemon.dproc import DaemonProc, base_config, write_config
 
 

@@ -23,7 +23,7 @@ from dnacd.telemetry import entities as E
 from dnacd.telemetry import read_rrd
 from dnacd.telemetry.telemetry import COLOR_ACTUAL, COLOR_ADDED, COLOR_TARGET
 from tests.telemetry.cdp import Browser, find_chromium
-from dnacd.service.ports import free_port
+from dnacd.link.ports import free_port
 from tests.telemetry.conftest import ARTIFACTS
 
 pytestmark = pytest.mark.e2e
