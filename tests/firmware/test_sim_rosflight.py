@@ -67,11 +67,14 @@ class Companion(threading.Thread):
                 self.answered += 1
 
 
-def fly(mav, tmp_path, name, scenario="exp1_circle", duration=4.0, silent_s=None, extra=()):
+def fly(mav, tmp_path, name, scenario="exp1_circle", duration=4.0, silent_s=None, extra=(), timeout_ms=2000):
+    """timeout_ms: sim_link's lockstep wait per tick [ms wall]: long where every tick
+    must be answered (a loaded box may delay the companion by tens of ms), short
+    where the companion is meant to fall silent."""
     truth = tmp_path / f"{name}.csv"
     rx = tmp_path / f"{name}_rx.csv"
     cmd = [sys.executable, "-m", "sim_link", "--scenario", scenario, "--autopilot", "rosflight",
-           "--link", "udpin:127.0.0.1:0", "--lockstep", "--lockstep-timeout-ms", "20",
+           "--link", "udpin:127.0.0.1:0", "--lockstep", "--lockstep-timeout-ms", str(timeout_ms),
            "--duration", str(duration), "--truth", str(truth), "--rx-log", str(rx), *extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = proc.stdout.readline()
@@ -132,7 +135,8 @@ def test_hover_and_offset_timeout(built, tmp_path):
     # the companion is silent for 0.5 s of FCU time, ~1 s after the release (the jig
     # takes ~3.55 s): the firmware's offset times out (zero), then resumes
     rel = 3.55
-    d, s, _ = fly(built, tmp_path, "hover", scenario="hover", duration=2.5, silent_s=(rel + 1.0, rel + 1.5))
+    d, s, _ = fly(built, tmp_path, "hover", scenario="hover", duration=2.5, silent_s=(rel + 1.0, rel + 1.5),
+                  timeout_ms=20)
     assert abs(s["fcu_epoch_us"] / 1e6 - rel) < 0.05
     assert s["fw_timed_out"] == 1 and s["lockstep_timeouts"] > 150
     t = d["fcu_time_usec"] / 1e6 - rel
@@ -146,7 +150,7 @@ def test_hover_and_offset_timeout(built, tmp_path):
 
 def test_link_drop_on_relay(built, tmp_path):
     d, s, _ = fly(built, tmp_path, "drop", scenario="hover", duration=2.0,
-                  extra=("--fault", "link_drop:0.5:1.0"))
+                  extra=("--fault", "link_drop:0.5:1.0"), timeout_ms=20)
     assert s["tx_lost_silent"] > 0 and s["fw_timed_out"] == 1
     t = d["t_s"]
     assert np.all(d["offset_applied_roll"][(t > 0.62) & (t < 1.0)] == 0.0)
