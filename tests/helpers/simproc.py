@@ -37,8 +37,11 @@ class SimProc:
 
     def __init__(self, scenario: str = "hover", *, link: str = "udpin:127.0.0.1:0", lockstep: bool = False,
                  duration: float | None = None, seed: int | None = None, truth: str | None = None,
-                 rx_log: str | None = None, faults=(), extra=(), ready_timeout: float = 20.0) -> None:
+                 rx_log: str | None = None, faults=(), extra=(), ready_timeout: float = 20.0,
+                 autopilot: str | None = None) -> None:
         cmd = [sys.executable, "-m", "sim_link", "--scenario", scenario, "--link", link]
+        if autopilot:
+            cmd += ["--autopilot", autopilot]
         if lockstep:
             cmd.append("--lockstep")
         if duration is not None:

@@ -71,6 +71,7 @@ class RowResult:
     daemon_log: str = ""
     daemon_alive: bool = True  # still running when the vehicle stopped
     daemon_rc: int | None = None
+    truth_path: Path | None = None  # sim_link --truth CSV (Row(truth=True))
 
 
 class Row:
@@ -83,7 +84,8 @@ class Row:
 
     def __init__(self, tmp: Path, *, scenario: str = "exp1_circle", duration_s: float = 4.0,
                  lockstep: bool = True, faults=(), actions=(), config: dict | None = None,
-                 link: str | None = None, sim_link: str | None = None, seed: int = 3) -> None:
+                 link: str | None = None, sim_link: str | None = None, seed: int = 3,
+                 autopilot: str | None = None, truth: bool = False, lockstep_timeout_ms: float = 10.0) -> None:
         self.tmp = Path(tmp)
         self.scenario = scenario
         self.duration_s = duration_s
@@ -93,6 +95,9 @@ class Row:
         self.seed = seed
         self.link = link or "udpin:127.0.0.1:0"
         self.sim_link = sim_link
+        self.autopilot = autopilot  # sim_link --autopilot (None: its default, python)
+        self.truth = truth  # also write sim_link's --truth CSV (RowResult.truth_path)
+        self.lockstep_timeout_ms = lockstep_timeout_ms
         self.cfg = config or row_config(self.tmp, self.link, lockstep=lockstep)
         self.daemon: DaemonProc | None = None
         self.mid: dict = {}
@@ -122,6 +127,7 @@ class Row:
         cfg_path = write_config(self.tmp / "dnacd.toml", self.cfg)
         sock = Path(self.cfg["control"]["socket_path"])
         rx = self.tmp / "rx.csv"
+        truth = self.tmp / "truth.csv" if self.truth else None
         with DaemonProc(cfg_path, sock, timeout=60.0) as d:
             self.daemon = d
             link = self.sim_link
@@ -129,10 +135,11 @@ class Row:
                 line = d.proc.stdout.readline()
                 assert line.startswith("DNACD LINK udpin:"), (line, d.log())
                 link = "udpout:" + line.split()[2].split(":", 1)[1]
-            extra = ["--lockstep", "--lockstep-timeout-ms", "10"] if self.lockstep else []
+            extra = ["--lockstep", "--lockstep-timeout-ms", f"{self.lockstep_timeout_ms:g}"] if self.lockstep else []
             stop = threading.Event()
             with SimProc(self.scenario, link=link, duration=self.duration_s, seed=self.seed,
-                         rx_log=str(rx), faults=self.faults, extra=extra) as sim:
+                         rx_log=str(rx), faults=self.faults, extra=extra, autopilot=self.autopilot,
+                         truth=str(truth) if truth else None) as sim:
                 th = threading.Thread(target=self._run_actions, args=(stop,), daemon=True)
                 th.start()
                 try:
@@ -145,7 +152,7 @@ class Row:
             rc = d.stop() if alive else d.proc.returncode
             log = d.log()
         assert not self.action_errors, self.action_errors
-        return RowResult(read_rx(rx), summary, st, self.mid, log, alive, rc)
+        return RowResult(read_rx(rx), summary, st, self.mid, log, alive, rc, truth)
 
 
 # -- vehicle-side checks ---------------------------------------------------------------
