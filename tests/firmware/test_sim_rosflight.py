@@ -152,3 +152,26 @@ def test_link_drop_on_relay(built, tmp_path):
     assert np.all(d["offset_applied_roll"][(t > 0.62) & (t < 1.0)] == 0.0)
     assert np.allclose(d["offset_applied_roll"][t > 1.1], OFFSET[0], atol=1e-7)
     assert d["faults_active"][(t > 0.6) & (t < 0.9)].min() == 1
+
+
+def test_sil_takes_a_burst_of_offsets(built):
+    """A lockstep relay hands the SIL bursts (the companion's answers to the
+    jig's samples all arrive at the release): every datagram of a burst of
+    1000 TORQUE_OFFSETs reaches the firmware (the SIL's UDP receive buffer
+    used to be the default one, ~200 such datagrams, and dropped the rest)."""
+    from sim_link.backend_rosflight import SilProcess
+
+    mav = built
+    sil = SilProcess({})
+    try:
+        link = mav.MAVLink(None, srcSystem=42, srcComponent=191)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        addr = ("127.0.0.1", sil.ports["mavlink"])
+        n = 1000
+        for k in range(n):
+            sock.sendto(link.torque_offset_encode(k + 1, 1, 250, 0.0, 0.0).pack(link), addr)
+        reply = sil.sim.poll()
+        assert reply.accepted == n and reply.rejected == 0 and reply.last_offset_time_usec == n, reply
+        sock.close()
+    finally:
+        sil.stop()

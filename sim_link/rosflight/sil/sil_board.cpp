@@ -40,6 +40,12 @@ int bind_udp(int port, int & bound_port)
 {
   int fd = socket(AF_INET, SOCK_DGRAM, 0);
   if (fd < 0) { throw std::runtime_error(std::string("socket: ") + strerror(errno)); }
+  // A lockstep relay delivers bursts (the companion's answers queued during
+  // sim_link's jig arrive at once at the release): the default receive buffer
+  // (~200 small datagrams) dropped part of them. 4 MB, like sim_link's own
+  // sockets (the kernel caps it at net.core.rmem_max).
+  int rcvbuf = 1 << 22;
+  setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof(rcvbuf));
   sockaddr_in addr{};
   addr.sin_family = AF_INET;
   addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
