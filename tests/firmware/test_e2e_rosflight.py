@@ -185,12 +185,13 @@ def test_flight_offsets_applied_by_firmware(tmp_path):
 
 # -- 2. a cut reaches the firmware within one control period -----------------------------------
 
-def _cli(row, *args) -> None:
-    sock = row.cfg["control"]["socket_path"]
-    p = subprocess.run([sys.executable, "-m", "dnacd", *args, "--socket", sock], capture_output=True, text=True,
-                       timeout=30)
-    assert p.returncode == 0, (args, p.stdout, p.stderr)
-    row.mid.setdefault("cli", []).append(args[0])
+def _ctl(row, cmd: str, **kw) -> None:
+    """A control-socket command, as ``dnacd cut`` / ``dnacd resume`` send it (the
+    CLI's own process start-up would take seconds of FCU time at lockstep speed
+    on a loaded box); the daemon's FCU time right after is kept in row.mid."""
+    r = row.daemon.cmd_(cmd, **kw)
+    assert r["ok"], r
+    row.mid[cmd] = row.status()["vehicle"]["t_fcu_us"]
 
 
 def test_watchdog_cut_reaches_firmware_in_one_period(tmp_path):
@@ -212,28 +213,29 @@ def test_watchdog_cut_reaches_firmware_in_one_period(tmp_path):
 
 
 def test_operator_cut_reaches_firmware(tmp_path):
-    """``dnacd cut`` over the control socket, then ``dnacd resume``. The
-    operator's command arrives at any moment of the lockstep tick: the zero is
-    stamped with the newest ATTITUDE the daemon has (status history t), is
-    relayed at the vehicle's tick t or t + 2500 us, and the firmware's next
-    control step applies it. Then zeros until resume + hold, and a ramp."""
-    cut_at, resume_at = 0.8, 1.1
-    res = fly(tmp_path, actions=[(at_fcu(cut_at), lambda row: _cli(row, "cut", "--reason", "e2e")),
-                                 (at_fcu(resume_at), lambda row: _cli(row, "resume"))])
-    common(res, recovered_after=resume_at + HOLD_S + RAMP_S)
-    assert res.mid["cli"] == ["cut", "resume"]
+    """An operator cut over the control socket, then resume. The command
+    arrives at any moment of the lockstep tick: the zero is stamped with the
+    newest ATTITUDE the daemon has (status history t), is relayed at the
+    vehicle's tick t or t + 2500 us, and the firmware's next control step
+    applies it. Then zeros until the resume, and a ramp after its hold."""
+    cut_at, resume_at = 0.8, 1.0
+    res = fly(tmp_path, duration_s=2.5, actions=[(at_fcu(cut_at), lambda row: _ctl(row, "cut", reason="e2e")),
+                                                 (at_fcu(resume_at), lambda row: _ctl(row, "resume"))])
+    t_resume = res.mid["resume"]  # FCU [us], at or after the resume
+    common(res, recovered_after=(t_resume - res.summary["fcu_epoch_us"]) / 1e6 + HOLD_S + RAMP_S)
     (c,) = cuts_of(res.status, "operator")
     t = int(c["t_fcu_us"])
+    assert t <= res.mid["cut"] < t_resume
     assert check_cut_reached(res.rows, c, PERIOD_US) <= PERIOD_US
     relay = next(int(r["fcu_time_usec"]) for r in res.rows if is_zero(r) and int(r["time_usec"]) == t)
     d = res.truth
-    i = row_at(d, relay + PERIOD_US)
-    assert applied(d)[i] == 0.0
-    # Nothing but zeros at the firmware from then on until the resume was held clear.
-    resumed = res.status["watchdog"]  # (the resume's FCU time is not in the history: bound it by the CLI's)
-    quiet = (d["fcu_time_usec"] >= relay + PERIOD_US) & (d["t_s"] < at_fcu(resume_at) - RELEASE_S)
-    assert np.all(applied(d)[quiet] == 0.0), resumed
-    assert res.status["watchdog"]["state"] == "engaged", resumed
+    fcu = d["fcu_time_usec"]
+    assert applied(d)[row_at(d, relay + PERIOD_US)] == 0.0
+    assert applied(d)[row_at(d, t)] > 0.0  # (it was flying offsets)
+    # Nothing but zeros at the firmware from then until the resume.
+    quiet = (fcu >= relay + PERIOD_US) & (fcu <= t_resume - 2 * PERIOD_US)
+    assert quiet.sum() > 10 and np.all(applied(d)[quiet] == 0.0)
+    assert res.status["watchdog"]["state"] == "engaged", res.status["watchdog"]
 
 
 # -- 3. dnacd killed: the firmware's own timeout zeroes the offset ----------------------------
