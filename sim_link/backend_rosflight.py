@@ -333,8 +333,7 @@ class RosflightLink:
 
     def _apply_motors(self) -> None:
         m = self.reply.motors
-        self.sim.external_motor_cmd = tuple(m[j] for j in FW_TO_SIM)
-        self.sim._cmd_dirty = True
+        self.sim.set_motor_commands(m[j] for j in FW_TO_SIM)
 
     # ------------------------------------------------------------ jig (before t = 0)
     def _errors(self, code: int) -> str:

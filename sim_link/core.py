@@ -138,6 +138,12 @@ class Sim:
         """Arm/disarm; disarmed, offsets are ignored (see module docstring)."""
         self.ap.set_armed(flag)
 
+    def set_motor_commands(self, cmds) -> None:
+        """An external autopilot's per-motor commands [0..1 of thrust_max_n], sim_link's
+        motor order; they replace the Python attitude PID + mixer from the next physics step."""
+        self.external_motor_cmd = tuple(cmds)
+        self._cmd_dirty = True
+
     def set_offset(self, tau_roll: float, tau_pitch: float) -> bool:
         """An offset arrived now [normalized torque]; False if rejected (non-finite) or ignored (disarmed)."""
         return self.ap.set_offset(self.t_s, tau_roll, tau_pitch)
