@@ -70,6 +70,9 @@ RX_LOG_COLUMNS = (
 )
 
 
+JIG_CATCH_UP_S = 2.0  # longest wall wait for the companion after the jig [s]
+
+
 class BackendError(RuntimeError):
     """The firmware is missing or did not come up."""
 
@@ -471,6 +474,14 @@ class RosflightLink:
             await self._wait_first_peer()
         try:
             self._preflight()
+            if opts.lockstep and self._peer_heard:
+                # The jig ran without the event loop: let the companion catch up on the jig's
+                # frames before the first control step, or the release tick's frames can land
+                # in its full receive buffer and be lost (seen: a whole lockstep timeout).
+                self._release_tx()
+                self._awaited = self.fcu_epoch_us - IMU_US  # the last jig tick
+                await self._wait(JIG_CATCH_UP_S)
+                self._awaited = None
             wall0 = time.monotonic()
             t0_wall = loop.time()
             timeout_s = opts.lockstep_timeout_ms / 1000.0

@@ -28,6 +28,9 @@ log = logging.getLogger("dnacd.link")
 _MAX_DRAIN = 256  # datagrams per callback, so one flood cannot starve the loop
 
 
+RCVBUF_BYTES = 1 << 20  # receive buffer asked of the kernel [bytes] (capped by net.core.rmem_max)
+
+
 class UdpTransport:
     """One UDP endpoint; ``send`` never blocks (a full buffer drops and counts)."""
 
@@ -51,6 +54,12 @@ class UdpTransport:
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             s.setblocking(False)
+            # Room for an autopilot's burst (a reconnect, a simulator's catch-up): a full
+            # buffer drops the newest datagrams, which carry the samples that matter now.
+            try:
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+            except OSError:
+                pass  # the kernel's default is still a working link
             if ep.kind == "udpout":
                 s.connect((ep.host, ep.port))
             else:
