@@ -265,14 +265,17 @@ class DaemonCore:
         u = None
         if wd.authority > 0.0:
             u = ctrl.update(t_us, vs.x, vs.x_dot, vs.x_d, vs.x_d_dot, vs.u_total)
-            wd.output(t_us, u[0], u[1], self.authority_limit, ctrl.fault)
+            u0 = float(u[0])  # once: numpy scalars cost more in every use below
+            u1 = float(u[1])
+            changed = wd.output(t_us, u0, u1, self.authority_limit, ctrl.fault)
             self._training_window(t_us)
-            self._decide(now_s, out)
+            if changed:  # evaluate() again only when it can decide differently (same inputs otherwise)
+                self._decide(now_s, out)
         else:
             wd.not_running()
         a = wd.authority
         if a > 0.0 and u is not None:
-            out.append(self._offset(t_us, float(u[0]) * a, float(u[1]) * a))
+            out.append(self._offset(t_us, u0 * a, u1 * a))
         elif self._zero_left > 0 or self._answer_every_step:
             out.append(self._zero(t_us, now_s))
         if self._obs_on:

@@ -211,19 +211,23 @@ class Watchdog:
             self._track_since = None
             self._flag["tracking_error"] = False
 
-    def output(self, t_us: int, u0: float, u1: float, limit: float, fault: bool) -> None:
+    def output(self, t_us: int, u0: float, u1: float, limit: float, fault: bool) -> bool:
         """The controller's output [normalized torque] (before authority scaling)
-        at t_us, its authority limit and its fault flag (only while it runs)."""
+        at t_us, its authority limit and its fault flag (only while it runs).
+        Returns True if a cause changed (only then can evaluate() decide anew)."""
+        f = self._flag
+        before = (f["controller_fault"], f["saturation"])
         if fault:
-            self._flag["controller_fault"] = True
+            f["controller_fault"] = True
         lim = limit * 0.999
         if abs(u0) >= lim or abs(u1) >= lim:
             if self._sat_since is None:
                 self._sat_since = t_us
-            self._flag["saturation"] = t_us - self._sat_since > self._sat_us
+            f["saturation"] = t_us - self._sat_since > self._sat_us
         else:
             self._sat_since = None
-            self._flag["saturation"] = False
+            f["saturation"] = False
+        return (f["controller_fault"], f["saturation"]) != before
 
     def not_running(self) -> None:
         """The controller did not run this step (cut): no saturation can build up."""
