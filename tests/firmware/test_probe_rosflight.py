@@ -126,6 +126,10 @@ class StockRosflight(threading.Thread):
 
 
 def test_probe_stock_rosflight_lacks_the_contract():
+    try:
+        dialects.load("rosflight")
+    except dialects.DialectError as e:  # no ROSflight XML on this machine: the set-up said what to set
+        pytest.skip(str(e))
     peer = StockRosflight()
     peer.start()
     try:
