@@ -300,7 +300,7 @@ class RosflightLink:
         ph = sim.phys
         g = sim.vp.gravity_mps2
         acc = (0.0, 0.0, 0.0) if jig else ph.last_acc_ned
-        gyro = sim._sens_gyro if not jig else tuple(n for n in sim._gyro_noise)
+        gyro = sim.sensed_gyro if not jig else tuple(sim.gyro_noise)
         v, i = sensors.battery(sum(ph.motor_thrust_n))
         return Step(
             time_us=self.fcu_us, accel=sensors.specific_force_body(ph.quat, acc, g), gyro=gyro,

@@ -138,6 +138,16 @@ class Sim:
         """Arm/disarm; disarmed, offsets are ignored (see module docstring)."""
         self.ap.set_armed(flag)
 
+    @property
+    def sensed_gyro(self) -> tuple:
+        """The gyro the autopilot reads this tick: body rates plus the sensor noise [rad/s]."""
+        return self._sens_gyro
+
+    @property
+    def gyro_noise(self) -> tuple:
+        """This tick's gyro noise alone [rad/s] (what a gyro at rest reads)."""
+        return self._gyro_noise
+
     def set_motor_commands(self, cmds) -> None:
         """An external autopilot's per-motor commands [0..1 of thrust_max_n], sim_link's
         motor order; they replace the Python attitude PID + mixer from the next physics step."""

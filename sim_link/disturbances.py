@@ -330,7 +330,7 @@ class Bottle(Disturbance):
         if ph is None:
             return {"force_ned": _ZERO3, "torque_body": _ZERO3, "info": {}}
         F, T = ph.coupled_wrench(self.index)
-        a, _ = ph._slice(self.index)
+        a, _ = ph.state_slice(self.index)
         y = ph.y
         P, _ = self._attach(y, st.R)
         dx, dy, dz = y[a] - P[0], y[a + 1] - P[1], y[a + 2] - P[2]

@@ -232,12 +232,13 @@ class QuadPhysics:
         self.y.extend([0.0] * c.n_state)
         return len(self.coupled) - 1
 
-    def _slice(self, i: int) -> tuple[int, int]:
+    def state_slice(self, i: int) -> tuple[int, int]:
+        """The [start, end) indices of coupled body i's states in the state vector y."""
         a = N_BASE + sum(c.n_state for c in self.coupled[:i])
         return a, a + self.coupled[i].n_state
 
     def _reinit_coupled(self, i: int) -> None:
-        a, b = self._slice(i)
+        a, b = self.state_slice(i)
         self.y[a:b] = self.coupled[i].initial_state(self.y)
 
     def set_coupled_active(self, i: int, active: bool) -> None:
@@ -365,7 +366,7 @@ class QuadPhysics:
         at the current state (zero while inactive)."""
         if not self._coupled_active[i]:
             return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-        a, b = self._slice(i)
+        a, b = self.state_slice(i)
         y = self.y
         _, F, Tq = self.coupled[i].deriv(y, quat_to_rot(y[6], y[7], y[8], y[9]), y[a:b])
         return F, Tq
