@@ -24,8 +24,6 @@ CI the source is present and build.sh has run, so these never skip there.
 
 from __future__ import annotations
 
-import math
-import subprocess
 import sys
 import time
 
