@@ -166,7 +166,12 @@ class DaemonCore:
         controller's health. Call it when next_wake() is due (or earlier)."""
         out: list = []
         self._decide(now_s, out)
-        if self._zero_left > 0 and now_s - self._zero_last_s >= self._control_period_s:
+        # Lockstep answers every ATTITUDE (a zero while cut), so the repeats ride on
+        # the samples there: zeros paced by the wall clock would put a machine-speed-
+        # dependent number of extra frames per FCU tick on the wire (a cut run would
+        # not be reproducible).
+        if (self._zero_left > 0 and not self._answer_every_step
+                and now_s - self._zero_last_s >= self._control_period_s):
             out.append(self._zero(self.vstate.t_us or 0, now_s))
         if now_s >= self._next_hb:
             self._next_hb = now_s + _HEARTBEAT_S
@@ -186,7 +191,7 @@ class DaemonCore:
         d = self.wd.next_deadline_s()
         if d is not None and d + _DEADLINE_SLACK_S < wake:
             wake = d + _DEADLINE_SLACK_S
-        if self._zero_left > 0:
+        if self._zero_left > 0 and not self._answer_every_step:
             wake = min(wake, self._zero_last_s + self._control_period_s)
         return wake
 
@@ -262,7 +267,7 @@ class DaemonCore:
             # every reply is (a lockstep vehicle matches replies by time_usec).
             t_own = m.t_us if m.t_us is not None else int(m.t_boot_ms) * 1000
             self._decide(now_s, out, t_us=t_own)
-            if self._answer_every_step and not any(isinstance(c, Offset) for c in out):
+            if self._answer_every_step and not _has_offset(out):
                 # Lockstep: a sample that cannot be used is still answered (with a
                 # zero), else the vehicle's clock waits for it (a tumbling vehicle
                 # in a tuning trial stalled the run).
@@ -294,7 +299,8 @@ class DaemonCore:
         a = wd.authority
         if a > 0.0 and u is not None:
             out.append(self._offset(t_us, u0 * a, u1 * a))
-        elif self._zero_left > 0 or self._answer_every_step:
+        elif (self._zero_left > 0 or self._answer_every_step) and not (out and _has_offset(out)):
+            # (A cut decided in this step has already put its zero first: one per sample.)
             out.append(self._zero(t_us, now_s))
         if self._obs_on:
             self._observe_step(t_us, a)
@@ -506,6 +512,13 @@ class DaemonCore:
             "statustexts_sent": self.statustexts_sent,
             "last_offset": [round(float(self.last_u[0]), 6), round(float(self.last_u[1]), 6)],
         }
+
+
+def _has_offset(out: list) -> bool:
+    for c in out:
+        if type(c) is Offset:
+            return True
+    return False
 
 
 def _fcu_mode_text(mode: dict) -> str:

@@ -46,3 +46,39 @@ def test_out_of_lockstep_the_cut_sends_its_zeros_then_stays_silent():
     bad = [offs for t_us, offs in answers if t_us >= 80_000]
     assert bad[0] and bad[0][0].cut
     assert not any(bad[5:])  # after the cut's repeated zeros, silence (nothing to answer)
+
+
+def _fly_target_loss(ticks_per_step: int) -> list:
+    """Lockstep; the ATTITUDE_TARGET stream stops at step 20 (target_stale cuts
+    50 ms later); ``ticks_per_step`` calls of tick() between samples, at wall
+    times spread over the step (a fast or a slow machine). Every Offset, in order."""
+    cfg = load_config(None, {"controller": {"name": "none", "lockstep": True},
+                             "watchdog": {"hold_s": 0.0, "ramp_s": 0.0, "zero_offsets": 100,
+                                          "attitude_timeout_ms": 10000.0}})
+    core = DaemonCore(cfg, build_controller(cfg))
+    core.on_sample(Heartbeat(True), 0.0)
+    sent = []
+    for k in range(1, 60):
+        t_ms = 4 * k
+        now = t_ms * 1e-3
+        if k < 20:
+            core.on_sample(AttitudeTarget(t_ms, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0), now)
+        core.on_sample(Torque(t_ms * 1000, 0, [0.0] * 8), now)
+        out = core.on_sample(Attitude(t_ms, 0.01, 0.0, 0.0, 0.0, 0.0, 0.0), now)
+        offs = [c for c in out if isinstance(c, Offset)]
+        assert len(offs) == 1, (t_ms, offs)  # one answer per sample, the cutting one included
+        sent += [(o.t_us, o.zero, o.cut) for o in offs]
+        core.end_step(1000)
+        for j in range(ticks_per_step):
+            sent += [(o.t_us, o.zero, o.cut) for o in core.tick(now + 0.004 * (j + 1) / (ticks_per_step + 1))
+                     if isinstance(o, Offset)]
+    return sent
+
+
+def test_lockstep_cut_zeros_ride_on_the_samples_not_the_wall_clock():
+    """The repeated zeros after a cut are one per sample in lockstep, however often
+    (at whatever wall times) tick() runs: a cut run is reproducible."""
+    quiet, busy = _fly_target_loss(0), _fly_target_loss(8)
+    assert quiet == busy
+    cut = [i for i, (_, zero, c) in enumerate(quiet) if c]
+    assert len(cut) == 1 and all(z for _, z, _ in quiet[cut[0]:])  # cut once, zeros from then on
