@@ -393,7 +393,7 @@ class DaemonCore:
         if self.wd.state == ENGAGED:
             log.info("augmentation fully engaged")
         else:
-            log.info("augmentation re-engaging: ramping authority over %.2f s", self.wd.p.ramp_s)
+            log.info("augmentation re-engaging: ramping authority over %.2f s", self.wd.ramp_us() * 1e-6)
             out.append(self._text("dnacd: augmentation on (ramping)"))
         self._event(self.vstate.t_us or 0, "info", f"watchdog {self.wd.state}")
 

@@ -156,6 +156,13 @@ class WatchdogParams(Params):
                           doc="A cut cause must have cleared for this long (FCU clock) before re-engaging.")
     ramp_s: float = param(2.0, unit="s", range=(0.0, 600.0),
                           doc="Authority ramps 0 -> 1 over this long after re-engaging (FCU clock).")
+    harm_hold_s: float = param(1.0, unit="s", range=(0.0, 600.0),
+                               doc="After a cut for a harm reason the hold is at least this (x the back-off), "
+                                   "whatever hold_s says: a short start-up hold never re-engages a harmful "
+                                   "augmentation at once.")
+    harm_ramp_s: float = param(2.0, unit="s", range=(0.0, 600.0),
+                               doc="After a cut for a harm reason the ramp is at least this long, whatever "
+                                   "ramp_s says.")
     zero_offsets: int = param(3, unit="frames", range=(1, 100),
                               doc="Zero offsets sent after a cut, then nothing until re-engaged.")
     require_offboard: bool = param(True, unit="",
@@ -283,6 +290,8 @@ class Watchdog:
         self._reset_us = p.backoff_reset_s * 1e6
         self._hold_us = p.hold_s * 1e6
         self._ramp_us = p.ramp_s * 1e6
+        self._harm_hold_us = max(p.hold_s, p.harm_hold_s) * 1e6
+        self._harm_ramp_us = max(p.ramp_s, p.harm_ramp_s) * 1e6
         self.state = CUT
         self.authority = 0.0
         self.last_cut_reason: str | None = "startup"
@@ -598,7 +607,8 @@ class Watchdog:
         if self.state == RAMPING:
             if t < self._ramp_start:
                 self._ramp_start = t
-            a = 1.0 if self._ramp_us <= 0 else (t - self._ramp_start) / self._ramp_us
+            ramp_us = self.ramp_us()
+            a = 1.0 if ramp_us <= 0 else (t - self._ramp_start) / ramp_us
             if a >= 1.0:
                 self.state = ENGAGED
                 self.authority = 1.0
@@ -614,10 +624,17 @@ class Watchdog:
 
     def hold_us(self) -> float:
         """The hold [FCU us] every cause must have cleared for before re-engaging:
-        hold_s x backoff_factor^(n - 1), n the most cuts any harm reason has in
-        :attr:`backoff` (hold_s when none has)."""
+        max(hold_s, harm_hold_s) x backoff_factor^(n - 1), n >= 1 the most cuts any
+        harm reason has in :attr:`backoff`; hold_s when none has."""
         n = max(self.backoff.values(), default=0)
-        return self._hold_us * (self.p.backoff_factor ** (n - 1) if n > 1 else 1.0)
+        if n == 0:
+            return self._hold_us
+        return self._harm_hold_us * (self.p.backoff_factor ** (n - 1) if n > 1 else 1.0)
+
+    def ramp_us(self) -> float:
+        """The ramp [FCU us] of a re-engagement: max(ramp_s, harm_ramp_s) while any
+        harm reason has cuts in :attr:`backoff`, ramp_s otherwise."""
+        return self._harm_ramp_us if self.backoff else self._ramp_us
 
     @property
     def peaks(self) -> dict:

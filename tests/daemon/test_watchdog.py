@@ -7,7 +7,7 @@ import pytest
 from dnacd.control.base import Health
 from dnacd.core.watchdog import CUT, ENGAGED, RAMPING, REASONS, Watchdog, WatchdogParams
 
-P = WatchdogParams(hold_s=0.1, ramp_s=0.2, heartbeat_timeout_s=1.5, saturation_s=0.5,
+P = WatchdogParams(hold_s=0.1, ramp_s=0.2, harm_hold_s=0.1, harm_ramp_s=0.2, heartbeat_timeout_s=1.5, saturation_s=0.5,
                    tracking_error_deg=10.0, tracking_error_s=0.3, overrun_window=10, overrun_limit=3,
                    hang_timeout_s=2.0)
 DT_US = 4000

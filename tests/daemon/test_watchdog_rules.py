@@ -210,7 +210,8 @@ class Loop:
     """An engaged watchdog at 250 Hz whose controller oscillates on demand."""
 
     def __init__(self, **kw):
-        self.wd = Watchdog(p(hold_s=0.2, ramp_s=0.1, **kw))
+        kw = {"hold_s": 0.2, "ramp_s": 0.1, "harm_hold_s": 0.2, "harm_ramp_s": 0.1, **kw}
+        self.wd = Watchdog(p(**kw))
         self.t = 0
         self.now = 10.0
         self.k = 0
@@ -291,6 +292,41 @@ def test_backoff_forgotten_after_backoff_reset_s_engaged():
     assert lp.wd.state == ENGAGED and lp.wd.backoff == {}
     lp.until_cut()
     assert lp.wd.status()["hold_s"] == pytest.approx(0.2)  # a first cut again
+
+
+def test_a_zero_startup_hold_and_ramp_do_not_shorten_the_harm_hold_and_ramp():
+    """hold_s = ramp_s = 0 (the evaluation's start-up: full authority from the
+    first sample) still holds harm_hold_s and ramps over harm_ramp_s after an
+    oscillation cut: an immediate re-engagement at full authority pumped a
+    swinging payload further (issue 19's lost flights at +20 ms)."""
+    lp = Loop(hold_s=0.0, ramp_s=0.0, harm_hold_s=1.0, harm_ramp_s=2.0)
+    lp.run(0.004)
+    assert lp.wd.state == ENGAGED  # the start-up: no hold, no ramp
+    lp.until_cut()
+    assert lp.wd.status()["hold_s"] == pytest.approx(1.0)
+    assert lp.time_to_ramp() == pytest.approx(1.0, abs=0.009)
+    lp.run(1.0)
+    assert lp.wd.state == RAMPING and lp.wd.authority == pytest.approx(0.5, abs=0.01)
+    lp.run(1.004)
+    assert lp.wd.state == ENGAGED
+    lp.until_cut()  # the second: the harm hold backs off from harm_hold_s
+    assert lp.wd.status()["hold_s"] == pytest.approx(2.0)
+
+
+def test_the_harm_hold_is_not_shorter_than_hold_s():
+    lp = Loop(hold_s=0.5, harm_hold_s=0.1)
+    lp.run(0.6)
+    lp.until_cut()
+    assert lp.time_to_ramp() == pytest.approx(0.5, abs=0.009)
+
+
+def test_a_non_harm_cut_keeps_the_zero_startup_hold():
+    lp = Loop(hold_s=0.0, ramp_s=0.0, harm_hold_s=1.0, harm_ramp_s=2.0)
+    lp.run(0.1)
+    lp.run(0.1, armed=False)
+    assert lp.wd.state == CUT and lp.wd.last_cut_reason == "disarmed"
+    lp.run(0.004)
+    assert lp.wd.state == ENGAGED  # disarm is not the augmentation's harm: no hold, no ramp
 
 
 def test_non_harm_reasons_do_not_back_off():
