@@ -34,7 +34,7 @@ TARGET_S = 0.25
 
 
 def _fly(tmp: Path, extra: list[str], duration_s: float) -> tuple[dict, dict]:
-    v = runner.make_variants("dnac2", TUNED_DNAC2 + [f"watchdog.hold_s={HOLD_S}", "watchdog.ramp_s=0.0"] + extra)[0]
+    v = runner.make_variants("dnac2", TUNED_DNAC2 + [f"watchdog.hold_s={HOLD_S}", "watchdog.ramp_s=0.0", f"watchdog.harm_hold_s={HOLD_S}", "watchdog.harm_ramp_s=0.0"] + extra)[0]
     # The ideal link plus the latency fault: exactly 8 ms from sample to applied, the delay the
     # rule's 250 ms target was measured with (the default link model's queueing adds a varying
     # tick of its own; the delay sweep flies the watchdog under it).

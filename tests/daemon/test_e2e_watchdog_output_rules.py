@@ -20,7 +20,8 @@ HOLD_S, RAMP_S = 0.2, 0.3
 
 def _fly(tmp: Path, authority: float, watchdog: dict, faults=()) -> tuple[dict, list]:
     rx = tmp / "rx.csv"
-    wd = {"hold_s": HOLD_S, "ramp_s": RAMP_S, "attitude_timeout_ms": 1000.0, "step_budget_us": 1e6,
+    wd = {"hold_s": HOLD_S, "ramp_s": RAMP_S, "harm_hold_s": HOLD_S, "harm_ramp_s": RAMP_S,
+          "attitude_timeout_ms": 1000.0, "step_budget_us": 1e6,
           "saturation_s": 600.0}
     wd.update(watchdog)
     with SimProc("exp1_circle", lockstep=True, duration=4.0, rx_log=str(rx), faults=faults,

@@ -40,13 +40,15 @@ from dnacd.tools.eval import metrics
 # service defaults). Lockstep stretches wall time (the vehicle waits for each
 # answer, and a training deadline step waits for the trainer), so the rules on
 # the wall clock must not fire on it: attitude staleness and heartbeat loss
-# (monotonic clock), step overruns (wall-time latency on a shared machine), a
-# busy trainer (wall seconds). hold_s = 0 and ramp_s = 0: full authority from
-# the first fresh ATTITUDE, so the daemon answers every tick from tick 0 (with
-# the service's 2 s ramp the first tick has authority 0 and goes unanswered,
-# which would cost a whole lockstep timeout); zero_offsets = 100: after a cut
-# the daemon keeps answering with zeros for 0.4 s instead of going silent.
-# FCU-time rules (tracking error, saturation, target/torque staleness) are the
+# (monotonic clock), step overruns (wall-time latency on a shared machine), a busy trainer
+# (wall seconds). hold_s = 0 and ramp_s = 0: the augmentation flies at full
+# authority from the first fresh ATTITUDE, as in the paper's flights (a cut
+# lockstep daemon answers every tick with a zero, so nothing stalls either way).
+# They are the start-up's only: after a harm cut the service's harm_hold_s and
+# harm_ramp_s hold (an immediate re-engagement at full authority pumped a
+# swinging payload until the vehicle was lost, issue 19). zero_offsets = 100:
+# out of lockstep, a cut keeps sending zeros for 0.4 s. FCU-time rules
+# (tracking error, saturation, oscillation, target/torque staleness) are the
 # service's.
 EVAL_DAEMON_CONFIG: dict[str, dict] = {
     "controller": {"lockstep": True},
