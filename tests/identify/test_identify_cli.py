@@ -52,3 +52,14 @@ def test_a_csv_without_the_columns_is_an_error(tmp_path, capsys):
     bad.write_text("t_us,roll\n0,0\n")
     assert cli.main(["identify", "--from-csv", str(bad)]) == 1
     assert "missing columns" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("target", ["indi", "l1"])
+def test_from_csv_sets_the_effectiveness_of_indi_and_l1(tmp_path, target):
+    """indi's and l1's g_hat are in G's own unit: --target writes them from G."""
+    out = tmp_path / "start.toml"
+    argv = ["identify", "--target", target, "--from-csv", str(_csv(tmp_path / "r.csv")), "--out", str(out)]
+    assert cli.main(argv) == 0
+    cfg = config_mod.load_config(str(out))
+    assert cfg.controller.name == target
+    assert cfg.params_for(target)["g_hat"] == pytest.approx(254.6, rel=0.02)

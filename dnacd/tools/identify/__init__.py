@@ -38,7 +38,9 @@ AUTHORITY_STAGES = (0.05, 0.1, 0.2)
 # them: dnac2's g_hat [(rad/s^2) per normalized torque] is one value for both axes
 # (the mean of G's diagonal). dnac's g_hat is in (rad/s) per unit of a first-order
 # model, not a physical constant (docs/sim_link.md), so it is not written.
-EFFECTIVENESS_KEYS = {"dnac2": "g_hat"}
+# The controllers whose key is a physical control effectiveness in G's unit, (rad/s^2) per
+# normalized torque (dnac's g_hat is a first-order model's, in (rad/s): not written).
+EFFECTIVENESS_KEYS = {"dnac2": "g_hat", "indi": "g_hat", "l1": "g_hat"}
 AUTHORITY_HEADROOM = 1.25  # the excitation's authority over its amplitude
 WALL_MARGIN_S = 60.0  # wall seconds beyond settle + duration before a tethered run gives up
 
