@@ -93,3 +93,30 @@ def test_without_the_new_rules_the_same_augmentation_oscillates_uncut(tmp_path):
     u = c["offset_applied_roll"][a:b]
     w = c["offset_applied_pitch"][a:b]
     assert max(_swings(u, 0.3 * AUTHORITY), _swings(w, 0.3 * AUTHORITY)) >= 8  # kept swinging at the vehicle
+
+
+def test_a_run_with_cuts_is_reproducible_under_the_default_link(tmp_path):
+    """Lockstep stays deterministic for a seed with cuts too (issue 19): the
+    delay sweep's worst case (DNAC-2's tuned gains, the default link model plus
+    20 ms each way, the evaluation's own watchdog: harm hold and ramp) flown
+    twice gives the same truth, row for row: any wall-clock dependence left in
+    the chain (daemon, trainer, link model) shows here. The mechanism that broke
+    it before (repeated zeros paced by the wall clock, which parted two runs
+    right after the first cut when the machine's speed changed between them) is
+    pinned by tests/daemon/test_core_lockstep_invalid.py, where the wall clock
+    is the test's to set."""
+    from dnacd.tools.eval.beyond import delay_spec
+
+    v = runner.make_variants("dnac2", TUNED_DNAC2)[0]
+    spec = runner.RunSpec("exp1_circle", v, 0, duration_s=2.0, warmup_s=0.5,
+                          link_model=delay_spec(None, 20.0))
+    truths, recs = [], []
+    for i in range(2):
+        d = tmp_path / f"run{i}"
+        rec = runner.run_one(spec, d)
+        recs.append(rec)
+        truths.append(read_truth(d / rec["run_dir"] / "truth.csv"))
+    assert recs[0]["cuts"].get("oscillation", 0) >= 1, recs[0]["cuts"]  # it is a run with a cut
+    assert recs[0]["cuts"] == recs[1]["cuts"]
+    for k in ("roll", "pitch", "offset_applied_roll", "offset_applied_pitch"):
+        assert np.array_equal(truths[0][k], truths[1][k]), k
