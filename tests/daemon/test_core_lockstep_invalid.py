@@ -14,19 +14,31 @@ from dnacd.core.samples import Attitude, AttitudeTarget, Heartbeat, Offset, Torq
 from dnacd.service.daemon import build_controller
 
 
-def _fly(lockstep: bool) -> list[list[Offset]]:
+def _core(lockstep: bool, **watchdog) -> DaemonCore:
     cfg = load_config(None, {"controller": {"name": "none", "lockstep": lockstep},
-                             "watchdog": {"hold_s": 0.0, "ramp_s": 0.0, "zero_offsets": 3}})
+                             "watchdog": {"hold_s": 0.0, "ramp_s": 0.0, **watchdog}})
     core = DaemonCore(cfg, build_controller(cfg))
     core.on_sample(Heartbeat(True), 0.0)
+    return core
+
+
+def _sample(core: DaemonCore, k: int, *, roll: float = 0.01, target: bool = True) -> list:
+    """Step k at 250 Hz (FCU and monotonic time 4k ms): target, torque, ATTITUDE; its commands."""
+    t_ms = 4 * k
+    now = t_ms * 1e-3
+    if target:
+        core.on_sample(AttitudeTarget(t_ms, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0), now)
+    core.on_sample(Torque(t_ms * 1000, 0, [0.0] * 8), now)
+    return core.on_sample(Attitude(t_ms, roll, 0.0, 0.0, 0.0, 0.0, 0.0), now)
+
+
+def _fly(lockstep: bool) -> list[list[Offset]]:
+    core = _core(lockstep, zero_offsets=3)
     answers = []
     for k in range(1, 40):
         t_ms = 4 * k
-        now = t_ms * 1e-3
-        core.on_sample(AttitudeTarget(t_ms, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0), now)
-        core.on_sample(Torque(t_ms * 1000, 0, [0.0] * 8), now)
         roll = 0.01 if k < 20 else math.nan  # from step 20 on the vehicle reports garbage
-        out = core.on_sample(Attitude(t_ms, roll, 0.0, 0.0, 0.0, 0.0, 0.0), now)
+        out = _sample(core, k, roll=roll)
         answers.append((t_ms * 1000, [c for c in out if isinstance(c, Offset)]))
         core.end_step(1000)
     return answers
@@ -52,19 +64,12 @@ def _fly_target_loss(ticks_per_step: int) -> list:
     """Lockstep; the ATTITUDE_TARGET stream stops at step 20 (target_stale cuts
     50 ms later); ``ticks_per_step`` calls of tick() between samples, at wall
     times spread over the step (a fast or a slow machine). Every Offset, in order."""
-    cfg = load_config(None, {"controller": {"name": "none", "lockstep": True},
-                             "watchdog": {"hold_s": 0.0, "ramp_s": 0.0, "zero_offsets": 100,
-                                          "attitude_timeout_ms": 10000.0}})
-    core = DaemonCore(cfg, build_controller(cfg))
-    core.on_sample(Heartbeat(True), 0.0)
+    core = _core(True, zero_offsets=100, attitude_timeout_ms=10000.0)
     sent = []
     for k in range(1, 60):
         t_ms = 4 * k
         now = t_ms * 1e-3
-        if k < 20:
-            core.on_sample(AttitudeTarget(t_ms, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0), now)
-        core.on_sample(Torque(t_ms * 1000, 0, [0.0] * 8), now)
-        out = core.on_sample(Attitude(t_ms, 0.01, 0.0, 0.0, 0.0, 0.0, 0.0), now)
+        out = _sample(core, k, target=k < 20)
         offs = [c for c in out if isinstance(c, Offset)]
         assert len(offs) == 1, (t_ms, offs)  # one answer per sample, the cutting one included
         sent += [(o.t_us, o.zero, o.cut) for o in offs]
