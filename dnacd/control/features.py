@@ -38,6 +38,41 @@ _ACT_F = {"tanh": math.tanh, "logsigmoid": _logsigmoid_f, "sigmoid": _sigmoid_f,
           "relu": lambda z: z if z > 0.0 else 0.0, "linear": lambda z: z}
 
 
+# One layer of forward_fast, act(W z + b) on Python floats: ``dense(rows, act, z)``
+# with rows one (w_0, ..., w_{n-1}, b) tuple per output. Every kernel adds in
+# the order b + w_0 z_0 + w_1 z_1 + ..., the order of the generic
+# sum(map(mul, w, z), b) (Python 3.11's float sum is plain left-to-right
+# addition), so the bits are the same; the unrolled widths of the DNAC nets
+# (2, 3, 4) skip the map object, the sum call and one mul call per weight,
+# which cost more than the arithmetic.
+def _dense2(rows, act, z):
+    z0, z1 = z
+    return [act(b + w0 * z0 + w1 * z1) for w0, w1, b in rows]
+
+
+def _dense3(rows, act, z):
+    z0, z1, z2 = z
+    return [act(b + w0 * z0 + w1 * z1 + w2 * z2) for w0, w1, w2, b in rows]
+
+
+def _dense4(rows, act, z):
+    z0, z1, z2, z3 = z
+    return [act(b + w0 * z0 + w1 * z1 + w2 * z2 + w3 * z3) for w0, w1, w2, w3, b in rows]
+
+
+def _dense_any(rows, act, z):
+    return [act(sum(map(mul, row[:-1], z), row[-1])) for row in rows]
+
+
+_DENSE = {2: _dense2, 3: _dense3, 4: _dense4}
+
+
+def _fast_layer(w: list, b: list, act) -> tuple:
+    """(dense kernel, rows, act) of one layer: w (n_out lists of n_in floats), b (n_out floats)."""
+    n_in = len(w[0]) if w else 0
+    return _DENSE.get(n_in, _dense_any), [(*row, bi) for row, bi in zip(w, b)], act
+
+
 def activate(name: str, z: np.ndarray) -> np.ndarray:
     """The named activation applied elementwise to z (raises ValueError for an unknown name)."""
     if name == "tanh":
@@ -88,14 +123,15 @@ class FeatureNet:
     def _cache_lists(self) -> None:
         # The per-step forward runs on Python floats: for a 2-3-4-8 net, numpy's
         # per-call overhead (~1 us a call) would dominate the arithmetic.
-        self._fast = [(w.tolist(), b.tolist(), _ACT_F[a]) for (w, b), a in zip(self.layers, self.activations)]
+        self._fast = [_fast_layer(w.tolist(), b.tolist(), _ACT_F[a])
+                      for (w, b), a in zip(self.layers, self.activations)]
 
     def forward_fast(self, x) -> list:
         """Phi_hat(x) on Python floats: x a sequence of n_in floats -> list of n_out floats.
         Same numbers as forward() to rounding (tested)."""
         z = x
-        for w, b, act in self._fast:
-            z = [act(sum(map(mul, row, z), bi)) for row, bi in zip(w, b)]
+        for dense, rows, act in self._fast:
+            z = dense(rows, act, z)
         return z
 
     @property
