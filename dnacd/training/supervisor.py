@@ -22,6 +22,7 @@ from dnacd.control.learner import TRAINER_MODES
 
 import multiprocessing as mp
 import queue
+import select
 import threading
 import time
 
@@ -141,6 +142,11 @@ class ProcessTrainer(_TrainerBase):
         # Wait for the worker to build its core, so the first cycle is not slow.
         if not self._conn.poll(start_timeout_s) or self._conn.recv() != "ready":
             raise RuntimeError("trainer worker did not start")
+        # The non-blocking check of each step while a cycle is due: one poll(2) on a
+        # poller made once. Connection.poll(0) builds and tears down a selector per
+        # call (measured ~11x the cost, docs/bench.md "Issue 21, third pass").
+        self._ready = select.poll()
+        self._ready.register(self._conn.fileno(), select.POLLIN)
         # Pickling and writing a job (~1 ms under load) happens in this thread,
         # between control steps, not inside the step that filled the buffer.
         self._outbox: queue.SimpleQueue = queue.SimpleQueue()
@@ -176,7 +182,14 @@ class ProcessTrainer(_TrainerBase):
     def poll(self) -> TrainResult | None:
         if self.pending is None:
             return None
-        return self._recv(0.0)
+        try:
+            # Readable, or POLLHUP/POLLERR (a dead worker): recv() then raises, as
+            # after Connection.poll(0). A closed connection raises OSError here.
+            if self._conn.closed or not self._ready.poll(0):
+                return None
+            return self._done(self._conn.recv())
+        except (EOFError, OSError):
+            return None
 
     def wait(self, timeout_s: float) -> TrainResult | None:
         if self.pending is None:
