@@ -138,13 +138,16 @@ class DNAC(ControllerBase):
         phi = self.net.forward_fast(x)
         f0 = 0.0
         f1 = 0.0
-        for ph, w in zip(phi, self._W):  # f_hat = W_hat^T Phi
-            f0 += w[0] * ph
-            f1 += w[1] * ph
+        for ph, (w0, w1) in zip(phi, self._W):  # f_hat = W_hat^T Phi
+            f0 += w0 * ph
+            f1 += w1 * ph
         self.f_hat = (f0, f1)
         g = p.g_hat
-        u0 = (-p.K * e0 - p.K_s * _sgn(e0) + x_d_dot[0] - f0) / g
-        u1 = (-p.K * e1 - p.K_s * _sgn(e1) + x_d_dot[1] - f1) / g
+        K = p.K
+        K_s = p.K_s
+        # sgn(e) written out: this runs every step, a call per axis costs more than the test
+        u0 = (-K * e0 - K_s * (1.0 if e0 > 0.0 else (-1.0 if e0 < 0.0 else 0.0)) + x_d_dot[0] - f0) / g
+        u1 = (-K * e1 - K_s * (1.0 if e1 > 0.0 else (-1.0 if e1 < 0.0 else 0.0)) + x_d_dot[1] - f1) / g
         return phi, e0, e1, u0, u1
 
     def _step(self, dt_s, adapt, x, x_dot, x_d, x_d_dot, u_total):
@@ -164,8 +167,9 @@ class DNAC(ControllerBase):
         W = self._W
         nn = 0.0
         for ph, w in zip(phi, W):  # W_hat += Gamma_W Phi e^T dt
-            w0 = w[0] + ph * ke0
-            w1 = w[1] + ph * ke1
+            a, b = w
+            w0 = a + ph * ke0
+            w1 = b + ph * ke1
             w[0] = w0
             w[1] = w1
             nn += w0 * w0 + w1 * w1
