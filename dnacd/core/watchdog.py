@@ -557,7 +557,9 @@ class Watchdog:
             f["torque_stale"] = self._t_torque_us is None or t - self._t_torque_us > self._torque_timeout_us
         edges = None
         active = self.active
-        for r in REASONS:
+        # Engaged and healthy, nothing is active and no flag is set: the per-reason
+        # walk below would change nothing (any() over the dict is one C loop).
+        for r in (REASONS if active or any(f.values()) else ()):
             if f[r]:
                 if r not in active:
                     active.add(r)
