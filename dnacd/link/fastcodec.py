@@ -405,10 +405,11 @@ class FastEncoder:
             cls = by_name.get(n)
             if cls is not None and compilable(cls):
                 pack, args = compile_packer(cls)
-                self._packers[cls] = (pack, args, cls.id, bytes([cls.crc_extra]))
+                self._packers[cls] = (pack, args, cls.id, cls.crc_extra)
         self._h2 = struct.Struct("<BBBBBBBHB").pack
         self._h1 = struct.Struct("<BBBBBB").pack
         self._sig = struct.Struct("<BQ").pack
+        self._crc = _mcrf4xx or crc_x25  # as FastParser's: native when installed
 
     def knows(self, cls) -> bool:
         return cls in self._packers
@@ -428,7 +429,7 @@ class FastEncoder:
         pack, args, mid, extra = p
         return self._frame(pack(*args(msg)), mid, extra)
 
-    def _frame(self, payload: bytes, mid: int, extra: bytes) -> bytes:
+    def _frame(self, payload: bytes, mid: int, extra: int) -> bytes:
         mav = self.mav
         signing = mav.signing
         if self.v2:
@@ -444,7 +445,8 @@ class FastEncoder:
             sign = False
             hdr = self._h1(V1, len(payload), mav.seq, mav.srcSystem, mav.srcComponent, mid)
         body = hdr + payload
-        crc = crc_x25(extra, crc_x25(memoryview(body)[1:]))
+        crc = self._crc(memoryview(body)[1:], 0xFFFF)
+        crc = (crc >> 8) ^ _TABLE[(extra ^ crc) & 0xFF]  # + CRC_EXTRA, one table step (as the parser)
         frame = body + bytes((crc & 0xFF, crc >> 8))
         if sign:
             frame += self._sig(signing.link_id, signing.timestamp)[:7]
