@@ -42,7 +42,8 @@ class InnerLayerTraining:
 
     @property
     def in_flight(self) -> bool:
-        return self.rule.armed
+        # ApplyRule.armed read directly (asked twice per control step: one property call less each)
+        return self.rule.t_fill_us is not None
 
     def submit(self, t_us: int, replay: Replay) -> None:
         if self.in_flight:
