@@ -16,6 +16,7 @@ numpy forward equals the torch forward to float64 precision (tested).
 from __future__ import annotations
 
 import math
+import sys
 from operator import mul
 
 import numpy as np
@@ -39,12 +40,13 @@ _ACT_F = {"tanh": math.tanh, "logsigmoid": _logsigmoid_f, "sigmoid": _sigmoid_f,
 
 
 # One layer of forward_fast, act(W z + b) on Python floats: ``dense(rows, act, z)``
-# with rows one (w_0, ..., w_{n-1}, b) tuple per output. Every kernel adds in
-# the order b + w_0 z_0 + w_1 z_1 + ..., the order of the generic
-# sum(map(mul, w, z), b) (Python 3.11's float sum is plain left-to-right
-# addition), so the bits are the same; the unrolled widths of the DNAC nets
-# (2, 3, 4) skip the map object, the sum call and one mul call per weight,
-# which cost more than the arithmetic.
+# with rows one (w_0, ..., w_{n-1}, b) tuple per output. The unrolled kernels add
+# in the order b + w_0 z_0 + w_1 z_1 + ..., which is what the generic
+# sum(map(mul, w, z), b) does up to Python 3.11 (plain left-to-right addition),
+# so the bits are the same there; they skip the map object, the sum call and one
+# mul call per weight, which cost more than the arithmetic. From Python 3.12 on,
+# sum() of floats is compensated (Neumaier), so there every width keeps the
+# generic kernel and the bits the code had before.
 def _dense2(rows, act, z):
     z0, z1 = z
     return [act(b + w0 * z0 + w1 * z1) for w0, w1, b in rows]
@@ -60,17 +62,19 @@ def _dense4(rows, act, z):
     return [act(b + w0 * z0 + w1 * z1 + w2 * z2 + w3 * z3) for w0, w1, w2, w3, b in rows]
 
 
-def _dense_any(rows, act, z):
-    return [act(sum(map(mul, row[:-1], z), row[-1])) for row in rows]
+def _dense_any(rows, act, z):  # rows: (w, b) pairs here
+    return [act(sum(map(mul, row, z), bi)) for row, bi in rows]
 
 
-_DENSE = {2: _dense2, 3: _dense3, 4: _dense4}
+_DENSE = {2: _dense2, 3: _dense3, 4: _dense4} if sys.version_info < (3, 12) else {}
 
 
 def _fast_layer(w: list, b: list, act) -> tuple:
     """(dense kernel, rows, act) of one layer: w (n_out lists of n_in floats), b (n_out floats)."""
-    n_in = len(w[0]) if w else 0
-    return _DENSE.get(n_in, _dense_any), [(*row, bi) for row, bi in zip(w, b)], act
+    dense = _DENSE.get(len(w[0]) if w else 0)
+    if dense is None:
+        return _dense_any, list(zip(w, b)), act
+    return dense, [(*row, bi) for row, bi in zip(w, b)], act
 
 
 def activate(name: str, z: np.ndarray) -> np.ndarray:
