@@ -262,7 +262,6 @@ class FastParser:
         tc = self.target_component
         signing = self.mav.signing
         key = signing.secret_key
-        mv = None
         crcf = self._crc
         table = _TABLE
         while i < n:
@@ -327,11 +326,9 @@ class FastParser:
                 seqs.append(m.get_seq())
                 out.append(m)
                 continue
-            if mv is None:
-                mv = memoryview(buf)
-            sl = size - SIGNATURE_LEN if flags & IFLAG_SIGNED else size
             pend = start + hl + mlen  # payload end = CRC start
-            c = crcf(mv[start + 1:pend], 0xFFFF)
+            # a slice of the frame (~50 bytes) costs less than a memoryview made, sliced and released
+            c = crcf(buf[start + 1:pend], 0xFFFF)
             c = (c >> 8) ^ table[(h.extra_int ^ c) & 0xFF]  # + CRC_EXTRA, one table step
             if c != buf[pend] | (buf[pend + 1] << 8) and not self._ignore_crc:
                 crc_err += 1
@@ -373,7 +370,7 @@ class FastParser:
             if mlen >= h.size:
                 t = h.unpack_from(buf, start + hl)
             else:  # MAVLink 2 zero-truncated payload: zero padded, as pymavlink does
-                t = h.unpack(bytes(mv[start + hl:pend]) + bytes(h.size - mlen))
+                t = h.unpack(bytes(buf[start + hl:pend]) + bytes(h.size - mlen))
             seqs.append(seq)
             out.append(h.M._make(seq, src, comp, sig_ok, t))
         if i < n:
@@ -384,8 +381,6 @@ class FastParser:
                 self._pending = bytes(buf[i:])
         elif self._pending:
             self._pending = b""
-        if mv is not None:
-            mv.release()
         if crc_err or bad or foreign or sig_rej or seqs:
             return out, (crc_err, bad, foreign, sig_rej, seqs)
         return out, None
