@@ -404,6 +404,7 @@ class FastEncoder:
         self._h2 = struct.Struct("<BBBBBBBHB").pack
         self._h1 = struct.Struct("<BBBBBB").pack
         self._sig = struct.Struct("<BQ").pack
+        self._h = struct.Struct("<H").pack
         self._crc = _mcrf4xx or crc_x25  # as FastParser's: native when installed
 
     def knows(self, cls) -> bool:
@@ -440,9 +441,9 @@ class FastEncoder:
             sign = False
             hdr = self._h1(V1, len(payload), mav.seq, mav.srcSystem, mav.srcComponent, mid)
         body = hdr + payload
-        crc = self._crc(memoryview(body)[1:], 0xFFFF)
+        crc = self._crc(body[1:], 0xFFFF)  # a bytes slice: cheaper than a memoryview for ~50 bytes
         crc = (crc >> 8) ^ _TABLE[(extra ^ crc) & 0xFF]  # + CRC_EXTRA, one table step (as the parser)
-        frame = body + bytes((crc & 0xFF, crc >> 8))
+        frame = body + self._h(crc)  # little-endian, as bytes((crc & 0xFF, crc >> 8))
         if sign:
             frame += self._sig(signing.link_id, signing.timestamp)[:7]
             h = hashlib.sha256(signing.secret_key)
