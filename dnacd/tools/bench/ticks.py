@@ -2,6 +2,7 @@
 frames through one receive path, after 500 warm-up ticks, nothing else.
 
     valgrind --tool=callgrind --callgrind-out-file=OUT python3 -m dnacd.tools.bench.ticks N TARGET [--pymavlink]
+    valgrind --tool=callgrind --dump-before='os_getppid*' --callgrind-out-file=OUT python3 -m dnacd.tools.bench.ticks N TARGET
 
 TARGET: a controller name (the daemon's receive path, hotpath.make_pipeline:
 real codec, translator, core, watchdog, controller, a send that drops the
@@ -9,11 +10,19 @@ bytes), ``echo`` (the echo reference's parse-and-answer) or ``frames`` (only
 the frames' generation, to subtract). --pymavlink: the daemon's codec on
 pymavlink alone (Codec fast=False), everything else the same. Per tick =
 (I(N=1300) - I(N=300)) / 1000 - frames' own per tick; load-independent.
+
+Or, in one run: the measured window (the N ticks after the warm-up) starts and
+ends with one os.getppid() call (:func:`_mark`; nothing else on this path
+calls it), so ``--dump-before='os_getppid*'`` writes it as its own part,
+OUT.2: per tick = I(OUT.2) / N, with no start-up (whose count varies by
+~0.1 % from run to run with the address-space layout) and no frames'
+generation (done before the warm-up) to subtract.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -41,6 +50,11 @@ def pipeline(controller: str):
     return Pipeline(messages, core, hotpath._discard)
 
 
+def _mark() -> None:
+    """A window edge for callgrind's --dump-before='os_getppid*' (module docstring)."""
+    os.getppid()
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m dnacd.tools.bench.ticks")
     p.add_argument("n", type=int)
@@ -55,8 +69,12 @@ def main(argv: list[str] | None = None) -> int:
 
         e = Echo()
         e.tr = type("T", (), {"sendto": lambda self, b: None})()
-        for b in frames:
+        for b in frames[:3 * WARMUP]:
             e.datagram_received(b, None)
+        _mark()
+        for b in frames[3 * WARMUP:]:
+            e.datagram_received(b, None)
+        _mark()
         return 0
     pl = pipeline(a.target)
     if a.pymavlink:
@@ -68,7 +86,9 @@ def main(argv: list[str] | None = None) -> int:
         if pl.core.wd.state != "engaged":
             print(f"watchdog {pl.core.wd.state} after warm-up", file=sys.stderr)
             return 1
+        _mark()
         hotpath._feed(pl, frames, hb, WARMUP, WARMUP + a.n)
+        _mark()
         print(f"{a.target}: {pl.core.offsets_sent} offsets, {time.process_time():.1f} s CPU", file=sys.stderr)
     finally:
         pl.core.controller.close()
