@@ -2,7 +2,7 @@
 frames through one receive path, after 500 warm-up ticks, nothing else.
 
     valgrind --tool=callgrind --callgrind-out-file=OUT python3 -m dnacd.tools.bench.ticks N TARGET [--pymavlink]
-    valgrind --tool=callgrind --dump-before='os_getppid*' --callgrind-out-file=OUT python3 -m dnacd.tools.bench.ticks N TARGET
+    valgrind --tool=callgrind --dump-before='os_getppid*' --callgrind-out-file=OUT python3 -m dnacd.tools.bench.ticks N TARGET [--set K=V]
 
 TARGET: a controller name (the daemon's receive path, hotpath.make_pipeline:
 real codec, translator, core, watchdog, controller, a send that drops the
@@ -31,10 +31,11 @@ from dnacd.tools.bench import hotpath
 WARMUP = 500
 
 
-def pipeline(controller: str):
+def pipeline(controller: str, sets: list[str] | None = None):
     """hotpath.make_pipeline's receive path with the wall-clock rules off: under
-    valgrind a step runs ~50x slower, which the step budget would cut."""
-    from dnacd.config import load_config
+    valgrind a step runs ~50x slower, which the step budget would cut. sets:
+    ``section.key=VALUE`` overrides on top (e.g. a controller's parts switched off)."""
+    from dnacd.config import load_config, parse_overrides
     from dnacd.core.core import DaemonCore
     from dnacd.link.stats import LinkStats
     from dnacd.service.daemon import build_controller, build_messages
@@ -44,7 +45,8 @@ def pipeline(controller: str):
                              "streams": {"attitude_hz": 1000.0, "attitude_target_hz": 1000.0,
                                          "actuator_control_target_hz": 1000.0},
                              "watchdog": {"hold_s": 0.0, "ramp_s": 0.0, "step_budget_us": 1e6,
-                                          "attitude_timeout_ms": 10000.0, "heartbeat_timeout_s": 60.0}})
+                                          "attitude_timeout_ms": 10000.0, "heartbeat_timeout_s": 60.0},
+                             **parse_overrides(sets)})
     core = DaemonCore(cfg, build_controller(cfg))
     messages = build_messages(cfg, LinkStats(), datagram=True, periods_ms=core.period_ms)
     return Pipeline(messages, core, hotpath._discard)
@@ -60,6 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("n", type=int)
     p.add_argument("target")
     p.add_argument("--pymavlink", action="store_true", help="the daemon's codec without the hot path")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", default=[],
+                   help="config override (repeatable), e.g. controller.dnac.train_inner=false")
     a = p.parse_args(argv)
     frames, hb = hotpath.vehicle_frames(a.n + WARMUP)
     if a.target == "frames":
@@ -76,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
             e.datagram_received(b, None)
         _mark()
         return 0
-    pl = pipeline(a.target)
+    pl = pipeline(a.target, a.set)
     if a.pymavlink:
         codec = pl.messages.codec
         if hasattr(codec, "_parser"):
