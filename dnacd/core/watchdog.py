@@ -246,9 +246,8 @@ class _Swings:
         lp = x if lp is None else lp + (x - lp) * (dt_us / (self.hp_us + dt_us))
         self.lp = lp
         hp = x - lp
-        ahp = abs(hp)
-        if ahp > self.peak_hp:
-            self.peak_hp = ahp
+        if abs(hp) > self.peak_hp:
+            self.peak_hp = abs(hp)
         side = 1 if hp >= band else (-1 if hp <= -band else 0)
         q = self.times
         if side and side != self.side:
