@@ -201,7 +201,7 @@ def compile_getter(cls):
 
 
 class _Hot:
-    __slots__ = ("M", "size", "extra", "extra_int", "unpack_from", "unpack", "cls")
+    __slots__ = ("M", "size", "extra", "extra_int", "unpack_from", "unpack", "cls", "pad")
 
     def __init__(self, cls) -> None:
         self.cls = cls
@@ -211,6 +211,8 @@ class _Hot:
         self.extra_int = cls.crc_extra
         self.unpack_from = cls.unpacker.unpack_from
         self.unpack = cls.unpacker.unpack
+        # pad[n]: the zeros a payload truncated to n bytes lacks (made once, not per frame)
+        self.pad = [bytes(self.size - n) for n in range(self.size)]
 
 
 class FastParser:
@@ -370,7 +372,7 @@ class FastParser:
             if mlen >= h.size:
                 t = h.unpack_from(buf, start + hl)
             else:  # MAVLink 2 zero-truncated payload: zero padded, as pymavlink does
-                t = h.unpack(bytes(buf[start + hl:pend]) + bytes(h.size - mlen))
+                t = h.unpack(bytes(buf[start + hl:pend]) + h.pad[mlen])
             seqs.append(seq)
             out.append(h.M._make(seq, src, comp, sig_ok, t))
         if i < n:
