@@ -68,6 +68,9 @@ def _crc_table() -> list[int]:
 
 
 _TABLE = _crc_table()
+# seq, sysid, compid, msgid (v2: low 16 bits, high 8 bits) of a frame's header
+_HDR2 = struct.Struct("<4xBBBHB").unpack_from
+_HDR1 = struct.Struct("<2xBBBB").unpack_from
 
 
 def crc_x25(data, crc: int = 0xFFFF) -> int:
@@ -293,16 +296,13 @@ class FastParser:
             if flags & ~IFLAG_SIGNED:  # unknown incompatibility flags: "invalid incompat_flags"
                 bad += 1
                 continue
+            # The header's fields by one precompiled unpack (the whole frame is in buf
+            # here): cheaper than indexing bytes one by one.
             if hl == 10:
-                mid = buf[start + 7] | (buf[start + 8] << 8) | (buf[start + 9] << 16)
-                seq = buf[start + 4]
-                src = buf[start + 5]
-                comp = buf[start + 6]
+                seq, src, comp, mid, mid_hi = _HDR2(buf, start)
+                mid |= mid_hi << 16
             else:
-                mid = buf[start + 5]
-                seq = buf[start + 2]
-                src = buf[start + 3]
-                comp = buf[start + 4]
+                seq, src, comp, mid = _HDR1(buf, start)
             h = hot.get(mid)
             if h is None:  # every other message: pymavlink's own decode of the frame
                 try:
