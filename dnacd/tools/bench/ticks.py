@@ -14,8 +14,8 @@ pymavlink alone (Codec fast=False), everything else the same. Per tick =
 Or, in one run: the measured window (the N ticks after the warm-up) starts and
 ends with one os.getppid() call (:func:`_mark`; nothing else on this path
 calls it), so ``--dump-before='os_getppid*'`` writes it as its own part,
-OUT.2: per tick = I(OUT.2) / N, with no start-up (whose count varies by
-~0.1 % from run to run with the address-space layout) and no frames'
+OUT.2: per tick = I(OUT.2) / N, with no start-up (whose count varied by up
+to 0.4 % from run to run, with the address-space layout) and no frames'
 generation (done before the warm-up) to subtract.
 """
 
