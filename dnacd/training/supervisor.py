@@ -144,7 +144,7 @@ class ProcessTrainer(_TrainerBase):
             raise RuntimeError("trainer worker did not start")
         # The non-blocking check of each step while a cycle is due: one poll(2) on a
         # poller made once. Connection.poll(0) builds and tears down a selector per
-        # call (measured ~11x the cost, docs/bench.md "Issue 21, third pass").
+        # call (measured 7x to 11x the cost, docs/bench.md "Issue 21, third pass").
         self._ready = select.poll()
         self._ready.register(self._conn.fileno(), select.POLLIN)
         # Pickling and writing a job (~1 ms under load) happens in this thread,
