@@ -68,6 +68,9 @@ def _crc_table() -> list[int]:
 
 
 _TABLE = _crc_table()
+# seq, sysid, compid, msgid (v2: low 16 bits, high 8 bits) of a frame's header
+_HDR2 = struct.Struct("<4xBBBHB").unpack_from
+_HDR1 = struct.Struct("<2xBBBB").unpack_from
 
 
 def crc_x25(data, crc: int = 0xFFFF) -> int:
@@ -201,7 +204,7 @@ def compile_getter(cls):
 
 
 class _Hot:
-    __slots__ = ("M", "size", "extra", "extra_int", "unpack_from", "unpack", "cls")
+    __slots__ = ("M", "size", "extra", "extra_int", "unpack_from", "unpack", "cls", "pad")
 
     def __init__(self, cls) -> None:
         self.cls = cls
@@ -211,6 +214,8 @@ class _Hot:
         self.extra_int = cls.crc_extra
         self.unpack_from = cls.unpacker.unpack_from
         self.unpack = cls.unpacker.unpack
+        # pad[n]: the zeros a payload truncated to n bytes lacks (made once, not per frame)
+        self.pad = [bytes(self.size - n) for n in range(self.size)]
 
 
 class FastParser:
@@ -262,7 +267,6 @@ class FastParser:
         tc = self.target_component
         signing = self.mav.signing
         key = signing.secret_key
-        mv = None
         crcf = self._crc
         table = _TABLE
         while i < n:
@@ -292,16 +296,13 @@ class FastParser:
             if flags & ~IFLAG_SIGNED:  # unknown incompatibility flags: "invalid incompat_flags"
                 bad += 1
                 continue
+            # The header's fields by one precompiled unpack (the whole frame is in buf
+            # here): cheaper than indexing bytes one by one.
             if hl == 10:
-                mid = buf[start + 7] | (buf[start + 8] << 8) | (buf[start + 9] << 16)
-                seq = buf[start + 4]
-                src = buf[start + 5]
-                comp = buf[start + 6]
+                seq, src, comp, mid, mid_hi = _HDR2(buf, start)
+                mid |= mid_hi << 16
             else:
-                mid = buf[start + 5]
-                seq = buf[start + 2]
-                src = buf[start + 3]
-                comp = buf[start + 4]
+                seq, src, comp, mid = _HDR1(buf, start)
             h = hot.get(mid)
             if h is None:  # every other message: pymavlink's own decode of the frame
                 try:
@@ -327,11 +328,9 @@ class FastParser:
                 seqs.append(m.get_seq())
                 out.append(m)
                 continue
-            if mv is None:
-                mv = memoryview(buf)
-            sl = size - SIGNATURE_LEN if flags & IFLAG_SIGNED else size
             pend = start + hl + mlen  # payload end = CRC start
-            c = crcf(mv[start + 1:pend], 0xFFFF)
+            # a slice of the frame (~50 bytes) costs less than a memoryview made, sliced and released
+            c = crcf(buf[start + 1:pend], 0xFFFF)
             c = (c >> 8) ^ table[(h.extra_int ^ c) & 0xFF]  # + CRC_EXTRA, one table step
             if c != buf[pend] | (buf[pend + 1] << 8) and not self._ignore_crc:
                 crc_err += 1
@@ -373,7 +372,7 @@ class FastParser:
             if mlen >= h.size:
                 t = h.unpack_from(buf, start + hl)
             else:  # MAVLink 2 zero-truncated payload: zero padded, as pymavlink does
-                t = h.unpack(bytes(mv[start + hl:pend]) + bytes(h.size - mlen))
+                t = h.unpack(bytes(buf[start + hl:pend]) + h.pad[mlen])
             seqs.append(seq)
             out.append(h.M._make(seq, src, comp, sig_ok, t))
         if i < n:
@@ -384,8 +383,6 @@ class FastParser:
                 self._pending = bytes(buf[i:])
         elif self._pending:
             self._pending = b""
-        if mv is not None:
-            mv.release()
         if crc_err or bad or foreign or sig_rej or seqs:
             return out, (crc_err, bad, foreign, sig_rej, seqs)
         return out, None
@@ -405,10 +402,12 @@ class FastEncoder:
             cls = by_name.get(n)
             if cls is not None and compilable(cls):
                 pack, args = compile_packer(cls)
-                self._packers[cls] = (pack, args, cls.id, bytes([cls.crc_extra]))
+                self._packers[cls] = (pack, args, cls.id, cls.crc_extra)
         self._h2 = struct.Struct("<BBBBBBBHB").pack
         self._h1 = struct.Struct("<BBBBBB").pack
         self._sig = struct.Struct("<BQ").pack
+        self._h = struct.Struct("<H").pack
+        self._crc = _mcrf4xx or crc_x25  # as FastParser's: native when installed
 
     def knows(self, cls) -> bool:
         return cls in self._packers
@@ -428,7 +427,7 @@ class FastEncoder:
         pack, args, mid, extra = p
         return self._frame(pack(*args(msg)), mid, extra)
 
-    def _frame(self, payload: bytes, mid: int, extra: bytes) -> bytes:
+    def _frame(self, payload: bytes, mid: int, extra: int) -> bytes:
         mav = self.mav
         signing = mav.signing
         if self.v2:
@@ -444,8 +443,9 @@ class FastEncoder:
             sign = False
             hdr = self._h1(V1, len(payload), mav.seq, mav.srcSystem, mav.srcComponent, mid)
         body = hdr + payload
-        crc = crc_x25(extra, crc_x25(memoryview(body)[1:]))
-        frame = body + bytes((crc & 0xFF, crc >> 8))
+        crc = self._crc(body[1:], 0xFFFF)  # a bytes slice: cheaper than a memoryview for ~50 bytes
+        crc = (crc >> 8) ^ _TABLE[(extra ^ crc) & 0xFF]  # + CRC_EXTRA, one table step (as the parser)
+        frame = body + self._h(crc)  # little-endian, as bytes((crc & 0xFF, crc >> 8))
         if sign:
             frame += self._sig(signing.link_id, signing.timestamp)[:7]
             h = hashlib.sha256(signing.secret_key)
