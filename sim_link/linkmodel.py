@@ -52,6 +52,7 @@ driver drops when its ring is full (counted: ``tx_dropped_buffer``).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import dataclass, field, replace
@@ -272,15 +273,39 @@ class LiveCompute:
         return max(0.0, live_s or 0.0)
 
 
-def load_record(name_or_path: str) -> dict:
-    """A step-time record: a file name in sim_link/linkdata/ or a path."""
+def record_path(name_or_path: str) -> Path:
+    """Where a step-time record is: a path, else a file name in sim_link/linkdata/."""
     p = Path(name_or_path)
     if not p.is_absolute() and not p.exists():
         p = DATA_DIR / name_or_path
+    return p
+
+
+def load_record(name_or_path: str) -> dict:
+    """A step-time record: a file name in sim_link/linkdata/ or a path."""
     try:
-        return json.loads(p.read_text())
+        return json.loads(record_path(name_or_path).read_text())
     except (OSError, ValueError) as e:
         raise LinkModelError(f"compute record {name_or_path!r}: {e}") from None
+
+
+def record_sha256(spec_text: str) -> str | None:
+    """The first 16 hex digits of the sha256 of the step-time record a
+    --link-model spec flies (None when it flies none: ideal, compute=live, a
+    fixed step). The spec names the record, this says which content it had:
+    an evaluation keeps a finished run only if the record is unchanged."""
+    return spec_record_sha256(parse_spec(spec_text))
+
+
+def spec_record_sha256(sp: "LinkSpec") -> str | None:
+    """:func:`record_sha256` of a parsed spec."""
+    if sp.transport == "ideal" or sp.compute != "recorded":
+        return None
+    name = sp.record or COMPANIONS[sp.companion]["record"]
+    try:
+        return hashlib.sha256(record_path(name).read_bytes()).hexdigest()[:16]
+    except OSError as e:
+        raise LinkModelError(f"compute record {name!r}: {e}") from None
 
 
 # ------------------------------------------------------------------ the model
@@ -524,6 +549,7 @@ class LinkModel:
             "compute": self.spec.compute, "slowdown": self.companion["slowdown"] if self.spec.compute == "recorded"
             else None,
             "record": (self.spec.record or self.companion["record"]) if self.spec.compute == "recorded" else None,
+            "record_sha256": spec_record_sha256(self.spec),
             "delay": self.delays.summary(),
             "compute_us_p50": round(float(np.percentile(cu, 50)), 1) if cu is not None else None,
             "compute_us_p99": round(float(np.percentile(cu, 99)), 1) if cu is not None else None,

@@ -221,3 +221,27 @@ def test_dnac2_ablations_fly_dnac2s_tuned_entry(tmp_path):
         assert vs[lab].params == e["controller_params"] and vs[lab].tuned["label"] == "dnac2+pid_i", lab
         assert controller_params(name, vs[lab].params).train_inner is False
     assert controller_params("dnac2_feedback", vs["dnac2_feedback+pid_i"].params).adapt_outer is False
+
+
+def test_a_run_that_flew_a_since_re_recorded_step_record_is_flown_again(tmp_path):
+    """load_done keeps a finished run only if the link model's step-time record is
+    the one it flew (its sha256 in the record); a record without the field (made
+    before it existed) is kept."""
+    import json
+
+    from sim_link.linkmodel import record_sha256
+
+    spec = runner.RunSpec("exp1_circle", runner.make_variants("none")[0], 0, duration_s=1.0)
+    rdir = tmp_path / "run"
+    rdir.mkdir()
+
+    def done_with(link_model):
+        rec = {"spec_key": spec.key(), "ok": True, "link_model": link_model}
+        (rdir / "metrics.json").write_text(json.dumps(rec))
+        return runner.load_done(rdir, spec)
+
+    now = record_sha256(spec.link_model_spec)
+    assert done_with({"record_sha256": now}) is not None
+    assert done_with({"record_sha256": "0" * 16}) is None  # flew another recording
+    assert done_with({"record": "companion_dev.json"}) is not None  # before the field existed
+    assert done_with(None) is not None

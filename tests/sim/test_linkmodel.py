@@ -288,3 +288,18 @@ def test_chain_figures_slowdown_what_if():
     assert slow["periods_p50"] > base["periods_p50"]
     with pytest.raises(lm.LinkModelError, match="compute=recorded"):
         lm.chain_figures("serial:921600,compute=none", samples=10, slowdown=2.0, **pre)
+
+
+def test_record_sha256_names_the_content_of_the_record_flown(tmp_path):
+    """The spec names a step-time record; record_sha256 says which content it had
+    (a re-recording changes it), and a model without a record has none."""
+    default = lm.record_sha256(lm.DEFAULT_SPEC)
+    assert default is not None and len(default) == 16
+    rec = tmp_path / "r.json"
+    rec.write_text((lm.DATA_DIR / "companion_dev.json").read_text())
+    same = lm.record_sha256(f"{lm.DEFAULT_SPEC},record={rec}")
+    assert same == default  # the same bytes under another name
+    rec.write_text(rec.read_text() + " ")
+    assert lm.record_sha256(f"{lm.DEFAULT_SPEC},record={rec}") != default
+    assert lm.record_sha256("ideal") is None
+    assert lm.record_sha256("serial:921600,compute=live") is None

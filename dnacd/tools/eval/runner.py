@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import copy
+import functools
 import hashlib
 import json
 import math
@@ -592,13 +593,29 @@ def run_dir(out: str | Path, spec: RunSpec) -> Path:
 
 
 def load_done(rdir: Path, spec: RunSpec) -> dict | None:
-    """The finished record in rdir if it was made by this exact spec, else None."""
+    """The finished record in rdir if it was made by this exact spec, else None.
+    The spec names the link model's step-time record, not its content: a run
+    that flew a record since re-recorded (its ``link_model.record_sha256``
+    differs from the file's now) is not finished. Records from before the
+    field existed carry none and are kept."""
     p = rdir / "metrics.json"
     try:
         rec = json.loads(p.read_text())
     except (OSError, ValueError):
         return None
-    return rec if rec.get("spec_key") == spec.key() and rec.get("ok") else None
+    if rec.get("spec_key") != spec.key() or not rec.get("ok"):
+        return None
+    flown = (rec.get("link_model") or {}).get("record_sha256")
+    if flown is not None and flown != _record_sha256(spec.link_model_spec):
+        return None
+    return rec
+
+
+@functools.lru_cache(maxsize=64)
+def _record_sha256(spec_text: str) -> str | None:
+    from sim_link.linkmodel import record_sha256
+
+    return record_sha256(spec_text)
 
 
 def _read_ready(proc: subprocess.Popen, timeout_s: float) -> str:
