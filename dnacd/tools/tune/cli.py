@@ -166,7 +166,7 @@ def main(args: argparse.Namespace) -> int:
                 basev, base_tuned = spaces.base_variant(name, args.autopilot, args.scenario,
                                                         {"labels": entries})
                 basev.label = lab
-            dims = spaces.space_for(ctrl, base, args.autopilot)
+            dims = spaces.space_for(ctrl, base, args.autopilot, raw)
             margin = None if args.no_delay_margin else objective.margin_fault(args.autopilot, link_model)
             flights = (len(seeds) + (1 if args.autopilot in objective.STEP_BACKENDS else 0)
                        + (1 if margin else 0))

@@ -12,7 +12,7 @@ optuna, no ray, no processes.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from dnacd.tools.eval import runner
 
@@ -33,13 +33,18 @@ class Dim:
     kind: str = "controller"  # "controller": a [controller.<name>] key; "pid": an autopilot gain
     hard: tuple = (None, None)
     backends: tuple = runner.BACKENDS
+    # How the bounds move with the airframe (:func:`vehicle_factors`): "g" x the
+    # vehicle's control effectiveness over quad_companion's, "inv_g" x its inverse
+    # (a gain in normalized torque), "tau_m" x its motor lag ratio, None fixed.
+    per_vehicle: str | None = None
 
 
 # The shared DNAC outer/feedback/learning dims (dnac and its variants).
 DNAC_DIMS = (
     Dim("gamma_w", 1.0, 1000.0, True, "1/s^2", "outer-layer learning gain Gamma_W (paper 10)"),
     Dim("K", 1.0, 100.0, True, "1/s", "feedback gain K of -K e (paper 10)"),
-    Dim("g_hat", 10.0, 1000.0, True, "(rad/s) per normalized torque", "control effectiveness g_hat (paper 100)"),
+    Dim("g_hat", 10.0, 1000.0, True, "(rad/s) per normalized torque", "control effectiveness g_hat (paper 100)",
+        per_vehicle="g"),
     Dim("lr", 1e-4, 1e-1, True, "1", "inner-layer Adam learning rate (default 1e-3)", hard=(None, 1.0)),
 )
 
@@ -66,12 +71,14 @@ SPACES: dict[str, tuple[Dim, ...]] = {
     # as PID_{ROLL,PITCH}_ANG_{P,I,D}, and FF, the filter and the clamp do not exist
     # (the firmware's angle loop has none of them: docs/eval.md "pid_ff").
     "pid_ff": (
-        Dim("p", 0.2, 8.0, True, "normalized torque per rad", "roll/pitch attitude P", kind="pid"),
+        Dim("p", 0.2, 8.0, True, "normalized torque per rad", "roll/pitch attitude P", kind="pid",
+            per_vehicle="inv_g"),
         Dim("ki", 0.1, 10.0, True, "normalized torque per (rad s)", "roll/pitch attitude integral gain I",
-            kind="pid"),
-        Dim("d", 0.03, 1.0, True, "normalized torque per (rad/s)", "roll/pitch rate damping D", kind="pid"),
+            kind="pid", per_vehicle="inv_g"),
+        Dim("d", 0.03, 1.0, True, "normalized torque per (rad/s)", "roll/pitch rate damping D", kind="pid",
+            per_vehicle="inv_g"),
         Dim("ff", 0.0, 1.0, False, "normalized torque per (rad/s)", "roll/pitch target-rate feed-forward FF",
-            kind="pid", hard=(0.0, None), backends=("python",)),
+            kind="pid", hard=(0.0, None), backends=("python",), per_vehicle="inv_g"),
         # Hard top: 125 Hz, the Nyquist frequency of sim_link's 250 Hz loop (a cutoff above it barely filters).
         Dim("d_lpf_hz", 5.0, 120.0, True, "Hz", "D-term low-pass cutoff", kind="pid", hard=(None, 125.0),
             backends=("python",)),
@@ -81,12 +88,14 @@ SPACES: dict[str, tuple[Dim, ...]] = {
     # Q = I of A^T P + P A = -Q is not a dim: Q = q I scales P, hence the update, by q,
     # which Gamma already covers.
     "mrac": (
-        Dim("gamma", 0.2, 200.0, True, "normalized torque per (rad s) per unit feature", "adaptation gain Gamma"),
+        Dim("gamma", 0.2, 200.0, True, "normalized torque per (rad s) per unit feature", "adaptation gain Gamma",
+            per_vehicle="inv_g"),
         Dim("omega_rm", 4.0, 30.0, True, "rad/s", "reference-model natural frequency"),
         Dim("zeta_rm", 0.5, 1.5, False, "1", "reference-model damping ratio", hard=(0.05, None)),
     ),
     "dmrac": (
-        Dim("gamma", 0.2, 200.0, True, "normalized torque per (rad s) per unit feature", "adaptation gain Gamma"),
+        Dim("gamma", 0.2, 200.0, True, "normalized torque per (rad s) per unit feature", "adaptation gain Gamma",
+            per_vehicle="inv_g"),
         Dim("lr", 1e-4, 1e-1, True, "1", "DNN Adam learning rate (default 1e-3)", hard=(None, 1.0)),
     ),
     "dnac": DNAC_DIMS,
@@ -97,7 +106,8 @@ SPACES: dict[str, tuple[Dim, ...]] = {
     "dnac2": (
         Dim("gamma_w", 0.25, 250.0, True, "1/s^2", "outer-layer gain Gamma_W (default 2.5)"),
         Dim("K", 0.5, 50.0, True, "1/s", "feedback gain K of -K r (default 5)"),
-        Dim("g_hat", 25.0, 2500.0, True, "(rad/s^2) per normalized torque", "control effectiveness (default 250)"),
+        Dim("g_hat", 25.0, 2500.0, True, "(rad/s^2) per normalized torque", "control effectiveness (default 250)",
+            per_vehicle="g"),
         Dim("Lambda", 0.5, 50.0, True, "1/s", "Lambda of r = e_dot + Lambda e (default 5)"),
         Dim("lr", 1e-4, 1e-1, True, "1", "inner-layer Adam learning rate (default 1e-3)", hard=(None, 1.0)),
     ),
@@ -106,14 +116,16 @@ SPACES: dict[str, tuple[Dim, ...]] = {
     # inversion). A g_hat far above the truth stiffens the autopilot's loop by g_hat / G
     # (dnacd/control/indi.py): such trials oscillate and the tuner's rules reject them.
     "indi": (
-        Dim("g_hat", 25.46, 2546.0, True, "(rad/s^2) per normalized torque", "control effectiveness G (default 254.6)"),
+        Dim("g_hat", 25.46, 2546.0, True, "(rad/s^2) per normalized torque", "control effectiveness G (default 254.6)",
+            per_vehicle="g"),
         Dim("cutoff_hz", 1.0, 100.0, True, "Hz", "corner of each stage of the filter H (default 10)"),
         Dim("actuator_tau_s", 0.003, 0.3, True, "s", "actuator model's time constant (default 0.03)",
-            hard=(None, 1.0)),
+            hard=(None, 1.0), per_vehicle="tau_m"),
         Dim("share", 0.1, 1.0, False, "1", "share of the estimate cancelled (default 1)", hard=(0.0, 1.0)),
     ),
     "l1": (
-        Dim("g_hat", 25.46, 2546.0, True, "(rad/s^2) per normalized torque", "control effectiveness G (default 254.6)"),
+        Dim("g_hat", 25.46, 2546.0, True, "(rad/s^2) per normalized torque", "control effectiveness G (default 254.6)",
+            per_vehicle="g"),
         Dim("omega_c", 2.0, 200.0, True, "rad/s", "bandwidth of the low-pass C(s) (default 20)"),
         Dim("a_s", 1.0, 100.0, True, "1/s", "predictor pole, A_s = -a_s (default 10)", hard=(None, 100.0)),
     ),
@@ -138,9 +150,46 @@ def space_name(controller: str, base: str) -> str:
     return controller
 
 
-def space_for(controller: str, base: str, backend: str) -> tuple[Dim, ...]:
-    """The dims label (controller, base) tunes on ``backend``."""
-    return tuple(d for d in SPACES[space_name(controller, base)] if backend in d.backends)
+def vehicle_factors(raw: dict | None = None) -> dict:
+    """How far the scenario table ``raw``'s vehicle (default quad_companion) moves
+    the per-vehicle dims' bounds: {"g": its roll control effectiveness torque
+    unit / Ixx [rad/s^2 per normalized torque] over quad_companion's 254.6,
+    "inv_g": the inverse, "tau_m": its motor lag over quad_companion's 0.03 s}.
+    All 1.0 on quad_companion: the spaces above are written for it. Why: a
+    250-class racer has 6.8x the effectiveness, so its gains in normalized
+    torque are 6.8x smaller and its g_hat 6.8x larger, outside ranges of two
+    decades centred on quad_companion's (the racer's truth, 1732, lies above
+    DNAC's g_hat range)."""
+    from sim_link.physics import VehicleError, load_vehicle
+
+    try:
+        ref = load_vehicle("quad_companion")
+        vp = load_vehicle((raw or {}).get("vehicle", "quad_companion"))
+    except VehicleError as e:
+        raise TuneError(str(e)) from None
+    g = (vp.torque_scale_nm[0] / vp.inertia_kgm2[0]) / (ref.torque_scale_nm[0] / ref.inertia_kgm2[0])
+    return {"g": g, "inv_g": 1.0 / g, "tau_m": vp.motor_time_constant_s / ref.motor_time_constant_s}
+
+
+def _moved(d: Dim, factors: dict) -> Dim:
+    f = factors.get(d.per_vehicle, 1.0) if d.per_vehicle else 1.0
+    if f == 1.0:
+        return d  # bit-identical bounds on quad_companion: its studies' configs stay the same
+    sig = lambda x: float(f"{x * f:.4g}")  # noqa: E731 (4 figures: bounds a reader can check)
+    hard = tuple(h if h in (None, 0.0) or d.per_vehicle == "tau_m" else sig(h) for h in d.hard)
+    return replace(d, lo=sig(d.lo), hi=sig(d.hi), hard=hard,
+                   doc=f"{d.doc}; bounds x {f:.3g} for the vehicle ({d.per_vehicle})")
+
+
+def space_for(controller: str, base: str, backend: str, raw: dict | None = None) -> tuple[Dim, ...]:
+    """The dims label (controller, base) tunes on ``backend``, their bounds moved
+    to the scenario table ``raw``'s vehicle (:func:`vehicle_factors`; None:
+    quad_companion, the bounds as written)."""
+    dims = tuple(d for d in SPACES[space_name(controller, base)] if backend in d.backends)
+    if raw is None:
+        return dims
+    factors = vehicle_factors(raw)
+    return tuple(_moved(d, factors) for d in dims)
 
 
 def pid_overrides(values: dict, backend: str, raw: dict) -> dict:
