@@ -58,7 +58,14 @@ def test_torque_ratio_comes_from_the_scenarios_vehicle():
     assert racer == 4.331 / (12.25 * 0.125) != runner.ROSFLIGHT_TORQUE_RATIO
     v = runner.make_variants("pid_i", backend="rosflight", scenario="exp1_circle_racer")[0]
     ki = v.scenario["autopilot"]["rosflight_params"]["PID_ROLL_ANG_I"]
-    assert ki == round(runner.PID_I_GAIN * racer, 6)
+    ki_py = runner.pid_i_gains({"vehicle": "quad_racer"})["roll"]
+    assert ki == round(ki_py * racer, 6)
+    # the untuned I keeps quad_companion's I/P corner: x the racer's P over quad_companion's
+    assert ki_py == pytest.approx(runner.PID_I_GAIN * 0.0831 / 0.566, rel=2e-3)
+    assert runner.pid_i_gains() == {"roll": runner.PID_I_GAIN, "pitch": runner.PID_I_GAIN}
+    py = runner.make_variants("pid_i,pid_ff", backend="python", scenario="exp1_circle_racer")
+    for v in py:  # the evaluation flies them on the racer's scenario
+        assert v.scenario["autopilot"]["roll_i"] == ki_py
     with pytest.raises(runner.EvalError, match="no_such_frame"):
         runner.rosflight_torque_ratio({"vehicle": "no_such_frame"})
 

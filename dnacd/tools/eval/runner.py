@@ -97,6 +97,26 @@ PID_STRONG_SCALE = 1.5
 PID_I_GAIN = 1.0
 PID_I_LIMIT = 0.12
 
+
+def pid_i_gains(raw: dict | None = None) -> dict:
+    """{"roll": I, "pitch": I} [normalized torque per (rad s)] of the untuned
+    pid_i and pid_ff on the scenario table ``raw``'s vehicle (default
+    quad_companion: PID_I_GAIN on both): PID_I_GAIN x the vehicle file's P over
+    quad_companion's, per axis. Why: a gain in normalized torque shrinks with
+    the vehicle's control effectiveness; PID_I_GAIN unscaled on quad_racer
+    (6.8x the effectiveness) puts the integrator's corner at the loop's
+    bandwidth and loses the vehicle in 2 s. The same I/P corner holds."""
+    from sim_link.physics import VehicleError, load_vehicle
+
+    name = (raw or {}).get("vehicle", "quad_companion")
+    try:
+        ref, ap = load_vehicle("quad_companion").autopilot, load_vehicle(name).autopilot
+    except VehicleError as e:
+        raise EvalError(str(e)) from None
+    return {ax: (PID_I_GAIN if name == "quad_companion"
+                 else round(PID_I_GAIN * float(ap[f"{ax}_p"]) / float(ref[f"{ax}_p"]), 6))
+            for ax in ("roll", "pitch")}
+
 # ROSflight's torque unit per sim_link's on quad_companion: 1.0 roll/pitch is
 # 2.25 N m there against 6.364 N m here (sim_link/vehicles/quad_companion.toml
 # [rosflight]), so a gain in sim_link units is x 6.364 / 2.25 in ROSflight's.
@@ -139,6 +159,13 @@ def rosflight_torque_ratio(raw: dict | None = None) -> float:
         raise EvalError(str(e)) from None
     return vp.torque_scale_nm[0] / (vp.thrust_max_n * vp.arm_m)
 
+
+def rosflight_i_gains(raw: dict | None = None) -> dict:
+    """PID_{ROLL,PITCH}_ANG_I of the untuned pid_i and pid_ff on the firmware:
+    :func:`pid_i_gains` in ROSflight's torque unit (x :func:`rosflight_torque_ratio`)."""
+    ratio = rosflight_torque_ratio(raw)
+    return {f"PID_{ax.upper()}_ANG_I": round(k * ratio, 6) for ax, k in pid_i_gains(raw).items()}
+
 # The modern attitude loop ``pid_ff`` (issue 22; PX4's and ArduPilot's angle
 # mode): pid_i's P, I, D and clamp, plus target-rate feed-forward FF and a
 # first-order low-pass on the D term's rate, all independent. Untuned
@@ -171,10 +198,10 @@ BUILTIN_VARIANTS: dict[str, dict] = {
 def base_overrides(base: str, backend: str = "python", raw: dict | None = None) -> tuple[dict, float | None]:
     """(scenario overrides, pid_scale) that make the autopilot fly ``base`` on ``backend``.
 
-    pid: nothing. pid_i, python: [autopilot] roll_i = pitch_i = PID_I_GAIN,
-    integrator_limit = PID_I_LIMIT. pid_i, rosflight: [autopilot]
-    rosflight_params PID_ROLL_ANG_I = PID_PITCH_ANG_I = PID_I_GAIN x
-    rosflight_torque_ratio(raw) (the same physical gain; the firmware has no
+    pid: nothing. pid_i, python: [autopilot] roll_i, pitch_i = :func:`pid_i_gains`
+    (PID_I_GAIN on quad_companion), integrator_limit = PID_I_LIMIT. pid_i, rosflight:
+    [autopilot] rosflight_params PID_{ROLL,PITCH}_ANG_I = :func:`rosflight_i_gains`
+    (the same physical gain; the firmware has no
     integrator clamp to set: controller.cpp builds its PIDs with an infinite
     output limit, so its anti-windup never engages, and it integrates only
     while armed with throttle > 0.1). pid_strong, python: pid_scale =
@@ -189,10 +216,11 @@ def base_overrides(base: str, backend: str = "python", raw: dict | None = None) 
     if base == "pid":
         return {}, None
     if base == "pid_i":
+        ki = pid_i_gains(raw)
         if backend == "python":
-            return {"autopilot": {"roll_i": PID_I_GAIN, "pitch_i": PID_I_GAIN, "integrator_limit": PID_I_LIMIT}}, None
-        ki = round(PID_I_GAIN * rosflight_torque_ratio(raw), 6)
-        return {"autopilot": {"rosflight_params": {"PID_ROLL_ANG_I": ki, "PID_PITCH_ANG_I": ki}}}, None
+            return {"autopilot": {"roll_i": ki["roll"], "pitch_i": ki["pitch"],
+                                  "integrator_limit": PID_I_LIMIT}}, None
+        return {"autopilot": {"rosflight_params": rosflight_i_gains(raw)}}, None
     if base == "pid_strong":
         if backend == "python":
             return {}, PID_STRONG_SCALE
@@ -205,19 +233,18 @@ def base_overrides(base: str, backend: str = "python", raw: dict | None = None) 
 def pid_ff_overrides(raw: dict, backend: str) -> dict:
     """pid_ff's untuned scenario overrides on ``backend`` for the scenario
     table ``raw`` (its vehicle; {}: quad_companion). python: [autopilot]
-    roll/pitch P and D as the vehicle's (explicit), I = PID_I_GAIN, clamp
+    roll/pitch P and D as the vehicle's (explicit), I = :func:`pid_i_gains`, clamp
     PID_I_LIMIT, ``roll_ff``/``pitch_ff`` = the vehicle's D, and
     ``roll_d_lpf_hz``/``pitch_d_lpf_hz`` = 1 / (2 pi x
     PID_FF_LPF_MOTOR_LAG_FRACTION x motor time constant) [Hz]. rosflight:
     rosflight_params PID_{ROLL,PITCH}_ANG_P/_D the vehicle's [rosflight] and
-    _I = PID_I_GAIN x rosflight_torque_ratio(raw): the firmware's angle loop has no
+    _I = :func:`rosflight_i_gains`: the firmware's angle loop has no
     FF, no D-term filter and no clamp, so untuned it flies pid_i's gains."""
     from sim_link.physics import VehicleError, load_vehicle
 
     if backend == "rosflight":
         fw = rosflight_pid_gains(raw, 1.0)
-        ki = round(PID_I_GAIN * rosflight_torque_ratio(raw), 6)
-        fw.update({"PID_ROLL_ANG_I": ki, "PID_PITCH_ANG_I": ki})
+        fw.update(rosflight_i_gains(raw))
         return {"autopilot": {"rosflight_params": fw}}
     try:
         tau_m = load_vehicle(raw.get("vehicle", "quad_companion")).motor_time_constant_s
@@ -225,7 +252,8 @@ def pid_ff_overrides(raw: dict, backend: str) -> dict:
         raise EvalError(str(e)) from None
     ap = pid_gains(raw, 1.0)
     fc = round(1.0 / (2.0 * math.pi * PID_FF_LPF_MOTOR_LAG_FRACTION * tau_m), 2)
-    ap.update({"roll_i": PID_I_GAIN, "pitch_i": PID_I_GAIN, "integrator_limit": PID_I_LIMIT,
+    ki = pid_i_gains(raw)
+    ap.update({"roll_i": ki["roll"], "pitch_i": ki["pitch"], "integrator_limit": PID_I_LIMIT,
                "roll_ff": ap["roll_d"], "pitch_ff": ap["pitch_d"], "roll_d_lpf_hz": fc, "pitch_d_lpf_hz": fc})
     return {"autopilot": ap}
 
@@ -470,11 +498,12 @@ def make_variants(controllers: str | list[str], sets: list[str] = (), *, backend
     ``--set`` overrides (``LABEL:`` prefix: that label only), for ``backend``
     (the base's overrides differ per autopilot). ``tuned``: a loaded tuned file;
     the labels it has fly its parameters (before ``--set``, which wins).
-    ``scenario``: where the vehicle comes from for rosflight pid_strong and for
-    pid_ff (default quad_companion)."""
+    ``scenario``: where the vehicle comes from for the bases' untuned gains
+    (default quad_companion)."""
     if backend not in BACKENDS:
         raise EvalError(f"--autopilot {backend!r}: must be one of {', '.join(BACKENDS)}")
-    raw = scenario_table(scenario, {})[0] if scenario and backend == "rosflight" else None
+    # The scenario's vehicle sets the untuned gains (pid_i_gains, pid_ff's FF and filter, rosflight's unit).
+    raw = scenario_table(scenario, {})[0] if scenario else None
     items = controllers.split(",") if isinstance(controllers, str) else list(controllers)
     out: list[Variant] = []
     for it in (i.strip() for i in items):
@@ -484,8 +513,6 @@ def make_variants(controllers: str | list[str], sets: list[str] = (), *, backend
         if not sep:
             name = label
         ctrl, base = parse_label(name.strip())
-        if base == "pid_ff" and raw is None and scenario:
-            raw = scenario_table(scenario, {})[0]  # pid_ff's FF and filter come from the scenario's vehicle
         over, scale = base_overrides(base, backend, raw)
         v = Variant(label.strip(), ctrl, params=backend_params(ctrl, backend, raw), scenario=copy.deepcopy(over),
                     pid_scale=scale, base=base)
