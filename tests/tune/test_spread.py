@@ -58,3 +58,25 @@ def test_sampler_seed_from_the_command():
     assert spread.sampler_seed({"command": "dnacd tune --sampler-seed 7 --trials 3"}) == 7
     assert spread.sampler_seed({"command": "dnacd tune --sampler-seed=12"}) == 12
     assert spread.sampler_seed({}) == 0
+
+
+def test_best_of_two_tunings_keeps_each_labels_lower_objective(tmp_path, capsys):
+    a = _write(tmp_path, "a.json", {"indi+pid_ff": _entry(0.25, 1.0), "pid_ff": _entry(0.28, 2.0),
+                                    "mrac+pid_ff": _entry(0.30, 3.0)})
+    b = _write(tmp_path, "b.json", {"indi+pid_ff": _entry(0.23, 7.0, sampler=1), "pid_ff": _entry(0.36, 8.0, 1),
+                                    "l1+pid_ff": _entry(0.4, 5.0, 1)})
+    out = tmp_path / "best.json"
+    assert spread.main([str(a), str(b), "--best", str(out)]) == 0
+    assert "best of two: indi+pid_ff B, pid_ff A" in capsys.readouterr().out
+    from dnacd.tools.tune import tunedfile
+
+    doc = tunedfile.load(out)  # a tuned file dnacd eval --tuned reads
+    labs = doc["labels"]
+    assert labs["indi+pid_ff"]["params"] == {"gamma_w": 7.0} and labs["indi+pid_ff"]["best_of"]["chosen"] == "b"
+    assert labs["indi+pid_ff"]["best_of"]["sampler_seeds"] == [0, 1]
+    assert labs["pid_ff"]["params"] == {"gamma_w": 2.0} and labs["pid_ff"]["best_of"]["chosen"] == "a"
+    assert "best_of" not in labs["mrac+pid_ff"] and "best_of" not in labs["l1+pid_ff"]  # one file only: as is
+    # other settings: the objectives are not comparable, and it says which label and field
+    c = _write(tmp_path, "c.json", {"pid_ff": _entry(0.1, 1.0, 1, duration_s=10.0)})
+    assert spread.main([str(a), str(c), "--best", str(tmp_path / "x.json")]) == 2
+    assert "'pid_ff'" in capsys.readouterr().err and not (tmp_path / "x.json").exists()

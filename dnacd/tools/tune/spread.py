@@ -1,6 +1,7 @@
 """Tuning spread: the same labels tuned twice (two TPE sampler seeds), side by side.
 
 Run: python -m dnacd.tools.tune.spread A/tuned.json B/tuned.json [--eval A_OUT B_OUT] [--json FILE]
+     [--best OUT.json]
 
 Contract (:func:`spread`, pure): from two tuned files (:func:`dnacd.tools.tune.tunedfile.load`)
 and optionally the run records of an evaluation of each (``dnacd eval --tuned A
@@ -20,6 +21,10 @@ label tuned in both files:
   (:func:`dnacd.tools.eval.report.paired_reduction`: positive = B lower).
 
 Labels in one file only are listed as such. No optuna, no flights.
+
+:func:`best_of` (``--best``): one tuned file with, per label, the entry of the
+run whose best objective is lower, i.e. each label at its best of two tunings,
+chosen on the tuning seeds only (the evaluation's seeds stay unseen).
 """
 
 from __future__ import annotations
@@ -81,6 +86,34 @@ def spread(a: dict, b: dict, eval_a: list[dict] | None = None, eval_b: list[dict
     return {"rows": rows, "only_a": [lab for lab in la if lab not in lb], "only_b": [lab for lab in lb if lab not in la]}
 
 
+def best_of(a: dict, b: dict) -> dict:
+    """A tuned-file document: per label in A or B, the entry with the lower
+    ``best_l2_deg`` (ties and a missing objective: A's), marked ``best_of``
+    {"a": objective, "b": objective, "chosen": "a"|"b", "sampler_seeds": [A's, B's]}.
+    A label in one file only is taken as it is. Raises ValueError naming a
+    label whose two entries differ in setup (:data:`SETUP_KEYS` but
+    ``trials``): their objectives are then not comparable. Why on the tuning
+    objective: choosing on an evaluation's seeds would fit the tables to them."""
+    la, lb = a.get("labels", {}), b.get("labels", {})
+    out = {}
+    for label in list(la) + [lab for lab in lb if lab not in la]:
+        ea, eb = la.get(label), lb.get(label)
+        if ea is None or eb is None:
+            out[label] = dict(ea or eb)
+            continue
+        differs = [k for k in SETUP_KEYS if k != "trials" and ea.get(k) != eb.get(k)]
+        if differs:
+            raise ValueError(f"--best: {label!r} was tuned with other settings in the two files "
+                             f"(differ: {', '.join(differs)}); its objectives are not comparable")
+        oa, ob = ea.get("best_l2_deg"), eb.get("best_l2_deg")
+        pick_b = oa is None and ob is not None or (oa is not None and ob is not None and ob < oa)
+        e = dict(eb if pick_b else ea)
+        e["best_of"] = {"a": oa, "b": ob, "chosen": "b" if pick_b else "a",
+                        "sampler_seeds": [sampler_seed(ea), sampler_seed(eb)]}
+        out[label] = e
+    return {"format": tunedfile.FORMAT, "labels": out}
+
+
 def _g(v) -> str:
     return "-" if v is None else f"{v:.4g}"
 
@@ -122,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eval", nargs=2, metavar=("A_OUT", "B_OUT"),
                     help="the --out directories of dnacd eval --tuned A and --tuned B")
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    ap.add_argument("--best", metavar="OUT.json",
+                    help="write a tuned file with each label at the better of its two tunings (by the tuning objective)")
     args = ap.parse_args(argv)
     from dnacd.tools.eval import report
     from dnacd.tools.eval.report import _no_nan
@@ -137,6 +172,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         with open(args.json, "w") as f:
             json.dump(_no_nan(s), f, indent=1)
+    if args.best:
+        try:
+            doc = best_of(a, b)
+        except ValueError as e:
+            print(f"spread: {e}", file=sys.stderr)
+            return 2
+        with open(args.best, "w") as f:
+            json.dump(_no_nan(doc), f, indent=1, sort_keys=True)
+            f.write("\n")
+        picks = ", ".join(f"{lab} {e['best_of']['chosen'].upper()}" for lab, e in doc["labels"].items()
+                          if "best_of" in e)
+        print(f"wrote {args.best}: {len(doc['labels'])} labels (best of two: {picks or 'none'})")
     return 0 if s["rows"] else 1
 
 
