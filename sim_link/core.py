@@ -120,6 +120,7 @@ class Sim:
                             self.vp.gravity_mps2, 4.0 * self.vp.thrust_max_n)
         self.ap.set_armed(scn.armed)
         self.phys = QuadPhysics(self.vp)
+        self._overflow: str | None = None  # set once the integration overflowed (advance)
         self.state = dist.VehicleState()
         # One child generator per disturbance: adding one never changes another's draws.
         root = np.random.SeedSequence(self.seed)
@@ -200,14 +201,23 @@ class Sim:
         if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s >= 0):
             raise ValueError(f"advance(dt_s={dt_s!r}): must be a finite number >= 0 [s]")
         n = int(round(dt_s / self.dt))
-        for _ in range(n):
-            self._physics_step()
+        if self._overflow:
+            return  # the state diverged past a float: lost() says so; nothing after it means anything
+        try:
+            for _ in range(n):
+                self._physics_step()
+        except OverflowError as e:
+            # A diverging state overflows a float power (the fan's air speed) before
+            # it turns non-finite: the same loss, not a crash of sim_link.
+            self._overflow = f"non-finite vehicle state (the integration overflowed: {e})"
 
     def lost(self) -> str | None:
         """Why the vehicle is lost, or None while it flies: a non-finite state
         (the integration diverged), or more than LOST_DISTANCE_M [m] from its
         position setpoint. A lost flight is over (nothing after it means
         anything, and a diverging state soon overflows what MAVLink can carry)."""
+        if self._overflow:
+            return self._overflow
         ph = self.phys
         y = ph.y
         if not all(math.isfinite(v) for v in y[:13]):

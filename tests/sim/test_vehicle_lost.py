@@ -129,3 +129,22 @@ def test_no_attitude_gains_would_have_crashed_before_it_is_lost(tmp_path):
         if lost is None and crashed is None and sim.crash() is not None:
             crashed = (t, sim.crash())
     assert crashed is not None and lost is not None and crashed[0] < t, (crashed, lost, t)
+
+
+def test_an_overflow_in_the_integration_is_a_loss_not_a_crash(monkeypatch):
+    """A diverging state overflowed a float power in the fan's air speed (OverflowError,
+    found tuning quad_racer) before it turned non-finite: sim_link crashed with rc 1."""
+    sim = Sim(load_scenario("exp1_circle"), seed=0)
+    sim.advance(sim.tick_s)
+    assert sim.lost() is None
+    calls = []
+
+    def boom():
+        calls.append(1)
+        raise OverflowError(34, "Numerical result out of range")
+
+    monkeypatch.setattr(sim, "_physics_step", boom)
+    sim.advance(sim.tick_s)  # no exception
+    assert "non-finite vehicle state" in sim.lost() and "overflowed" in sim.lost()
+    sim.advance(sim.tick_s)
+    assert len(calls) == 1  # a lost state is not integrated further
