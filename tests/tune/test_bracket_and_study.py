@@ -167,6 +167,11 @@ def test_a_trial_flies_the_seeds_and_the_step_test_with_the_same_parameters():
     assert step.params == v.params == {"gamma_w": 30.0, "K": 5.0, "g_hat": 50.0, "lr": 1e-3}
     assert step.scenario["autopilot"] == v.scenario["autopilot"]  # pid_i's integrator in the step test too
     assert step.scenario["initial"]["rpy_rad"] == [objective.STEP_RAD, 0.0, 0.0]
+    assert "vehicle" not in step.scenario  # quad_companion: the hover scenario's own vehicle
+    # another airframe's step test flies on that airframe, not on quad_companion's hover
+    rstep = objective.trial_specs("exp1_circle_racer", v, [100], 30.0, "python")[1]
+    assert rstep.scenario == "hover" and rstep.variant.scenario["vehicle"] == "quad_racer"
+    assert runner.scenario_table("hover", rstep.variant.scenario)[0]["vehicle"] == "quad_racer"
     rf = objective.trial_specs("exp1_circle", v, [100], 30.0, "rosflight")
     assert len(rf) == 2 and not any(s.scenario == "hover" for s in rf)  # no step test there: see STEP_BACKENDS
     assert rf[1].faults == ("latency:0:1e9:delay_ms=2.5,direction=rx",)  # 1 period of 400 Hz

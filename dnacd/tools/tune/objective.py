@@ -58,12 +58,17 @@ def check_seeds(seeds: list[int]) -> None:
         raise ValueError(f"--seeds {','.join(map(str, seeds))}: give distinct seeds")
 
 
-def step_variant(v: runner.Variant) -> runner.Variant:
+def step_variant(v: runner.Variant, vehicle: str = "quad_companion") -> runner.Variant:
     """The step test's variant: ``v`` (same controller, parameters and autopilot
-    gains) started at STEP_RAD roll."""
+    gains) started at STEP_RAD roll, on ``vehicle`` (the tuned scenario's: the
+    hover scenario is quad_companion's, and another airframe's gains flown on it
+    judge the wrong vehicle; quad_companion adds no key, so its studies stay the same)."""
     s = copy.deepcopy(v)
     s.label = v.label + "@step"
-    s.scenario = runner.merge_tables(s.scenario, {"initial": {"rpy_rad": [STEP_RAD, 0.0, 0.0]}}, "scenario")
+    over = {"initial": {"rpy_rad": [STEP_RAD, 0.0, 0.0]}}
+    if vehicle != "quad_companion":
+        over["vehicle"] = vehicle
+    s.scenario = runner.merge_tables(s.scenario, over, "scenario")
     return s
 
 
@@ -96,15 +101,16 @@ def margin_variant(v: runner.Variant) -> runner.Variant:
 def trial_specs(scenario: str, v: runner.Variant, seeds: list[int], duration_s: float | None,
                 backend: str, link_model: str | None = None, margin: bool = True) -> list[runner.RunSpec]:
     """The flights of one trial: ``v`` on ``scenario`` for every seed, then its
-    step test (hover, STEP_DURATION_S, seed seeds[0], no warm-up) on the
-    backends in STEP_BACKENDS, then (``margin``) the delay-margin flight
+    step test (hover on the scenario's vehicle, STEP_DURATION_S, seed seeds[0],
+    no warm-up) on the backends in STEP_BACKENDS, then (``margin``) the delay-margin flight
     (seed seeds[0] with :func:`margin_fault`); every flight on ``link_model``
     (None: sim_link's default)."""
     specs = runner.build_specs(scenario, [v], list(seeds), duration_s=duration_s, backend=backend,
                                link_model=link_model)
     if backend in STEP_BACKENDS:
-        specs.append(runner.RunSpec(STEP_SCENARIO, step_variant(v), seeds[0], STEP_DURATION_S, warmup_s=0.0,
-                                    backend=backend, link_model=link_model))
+        vehicle = runner.scenario_table(scenario, {})[0].get("vehicle", "quad_companion")
+        specs.append(runner.RunSpec(STEP_SCENARIO, step_variant(v, vehicle), seeds[0], STEP_DURATION_S,
+                                    warmup_s=0.0, backend=backend, link_model=link_model))
     mf = margin_fault(backend, link_model) if margin else None
     if mf is not None:
         specs.append(runner.RunSpec(scenario, margin_variant(v), seeds[0], duration_s, faults=(mf,),
