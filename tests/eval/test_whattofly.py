@@ -131,3 +131,25 @@ def test_command_writes_the_section_per_airframe_between_the_markers(tmp_path, c
     (tmp_path / "empty").mkdir()
     assert w.main([str(tmp_path / "empty")]) == 1
     capsys.readouterr()
+
+
+def test_a_sweep_of_another_tuning_of_the_label_gives_no_delay_margin(tmp_path, capsys):
+    """Labels are names: a sweep flown from another tuned file's entry of the same
+    label says nothing of this one's delay margin (it is named, not used)."""
+    recs, _ = _group(SPEC)
+    for r in recs:
+        r["params"] = {"K": 5.0} if r["controller"] == "dnac2+pid_i" else {}
+    _write_runs(tmp_path / "a", recs)
+    for k, gain in (("same", 5.0), ("other", 9.0)):
+        sweep = tmp_path / k
+        swept = campaign({"dnac2+pid_i@delay0ms": (0.4, "dnac2", "pid_i")}, seeds=1)
+        for r in swept:
+            r["params"] = {"K": gain}
+        _write_runs(sweep, swept)
+        (sweep / "delay.json").write_text(json.dumps(_sweep("dnac2+pid_i")))
+    out = {}
+    for k in ("same", "other"):
+        assert w.main([f"x500={tmp_path / 'a'}", "--delay", f"x500={tmp_path / k}"]) == 0
+        out[k] = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| x500"))
+    assert "periods (+20 ms" in out["same"]
+    assert "the sweep flew another tuning of it" in out["other"] and "periods (+" not in out["other"]

@@ -34,7 +34,8 @@ without `` [link ...]``: report.group_key). Per group (:func:`recommend`):
    one-way delay up to which it held every level (flown, none lost, crashed,
    cut, tracking lost or harmful and uncut), in ms and in control periods of
    the backend's ATTITUDE rate, with the sample -> applied delay p50 measured
-   there (control periods).
+   there (control periods); none when the sweep flew the label with other
+   parameters (another tuned file's entry of that name).
 6. Its learning share: the paired reduction against its own feedback-only
    ablation (report.ablation_rows; a baseline has no learned term: none).
 7. Its CPU cost (:func:`cpu_cost`): update() p50 x the control rate, plus,
@@ -185,7 +186,7 @@ def what_to_fly(results: list[tuple[str | None, list[dict], list[dict]]], delays
     sweeps = {}
     for af, recs, doc in delays:
         for r in recs[:1]:
-            sweeps[(af or airframe_of(r), r["scenario"], doc.get("backend") or "python")] = doc
+            sweeps[(af or airframe_of(r), r["scenario"], doc.get("backend") or "python")] = (doc, recs)
     for (a, key), (recs, lost) in seen.items():
         if " [link " in key or not recs:
             continue  # the default link only
@@ -195,16 +196,34 @@ def what_to_fly(results: list[tuple[str | None, list[dict], list[dict]]], delays
         rate = control_rate_hz(backend)
         rec = recommend(by, lost)
         lab = rec["recommended"]
-        doc = sweeps.get((a, any_r["scenario"], backend))
+        doc, srecs = sweeps.get((a, any_r["scenario"], backend), (None, []))
+        other = bool(lab) and _other_tuning(by[lab], [r for r in srecs if _swept_label(r) == lab])
         rec.update(airframe=a, group=key, scenario=any_r["scenario"], backend=backend, rate_hz=rate,
                    seeds=min(len(rs) for rs in by.values()),
-                   delay=delay_margin(doc, lab, rate) if doc is not None and lab else None,
-                   delay_swept=doc is not None,
+                   delay=delay_margin(doc, lab, rate) if doc is not None and lab and not other else None,
+                   delay_swept=doc is not None, delay_other_tuning=other,
                    cpu=cpu_cost(step, report.controller_name(by[lab][0]), by[lab][0].get("params"), rate)
                    if step is not None and lab else None)
         rows.append(rec)
     rows.sort(key=lambda r: (r["airframe"], r["scenario"], r["backend"]))
     return rows
+
+
+def _swept_label(r: dict) -> str:
+    """A sweep record's label without its ``@delay<ms>`` level."""
+    return str(r.get("controller", "")).split("@delay")[0]
+
+
+def _flown(r: dict) -> str:
+    """What a record's label flew: its controller parameters and scenario overrides."""
+    return json.dumps([r.get("params"), r.get("scenario_overrides"), r.get("pid_scale")], sort_keys=True)
+
+
+def _other_tuning(results: list[dict], swept: list[dict]) -> bool:
+    """The sweep flew the label with other parameters than the results did (another
+    tuned file's entry): its delay margin is not this label's. Why: labels are
+    names, and two tunings of one label share the name."""
+    return bool(swept) and {_flown(r) for r in swept} != {_flown(r) for r in results}
 
 
 def _red(m) -> str:
@@ -241,7 +260,9 @@ def section(rows: list[dict], command: str | None = None) -> str:
         else:
             margin = "- (no clean baseline)"
         d = r["delay"]
-        if d is None:
+        if d is None and r.get("delay_other_tuning"):
+            delay = "the sweep flew another tuning of it"
+        elif d is None:
             delay = "not in the sweep" if r["delay_swept"] else "no sweep given"
         elif d["held_ms"] is None:
             delay = "did not hold +0 ms"
