@@ -153,3 +153,27 @@ def test_a_sweep_of_another_tuning_of_the_label_gives_no_delay_margin(tmp_path, 
         out[k] = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| x500"))
     assert "periods (+20 ms" in out["same"]
     assert "the sweep flew another tuning of it" in out["other"] and "periods (+" not in out["other"]
+
+
+def test_a_label_without_a_delay_margin_is_neither_recommended_nor_the_strongest_baseline(tmp_path, capsys):
+    """The lowest-error baseline is cut at the sweep's first added level (less than one
+    control period): it is left out, and the next baseline is the reference."""
+    spec = {"pid_i": (1.10, "none", "pid_i"), "mrac+pid_i": (0.70, "mrac", "pid_i"),
+            "indi+pid_i": (0.50, "indi", "pid_i"), "dnac2+pid_i": (0.55, "dnac2", "pid_i")}
+    recs, by = _group(spec)
+    r = w.recommend(by, [], {"indi+pid_i": "held +0 ms"})
+    assert r["strongest_baseline"] == "mrac+pid_i" and r["recommended"] == "dnac2+pid_i"
+    assert r["no_margin"] == {"indi+pid_i": "held +0 ms"} and "indi+pid_i" not in r["excluded"]
+    assert w.recommend(by)["recommended"] == "indi+pid_i"  # without the sweep: the fragile one wins
+    # through the command: a sweep where indi is cut from +2.5 ms (less than 1 period at 250 Hz)
+    _write_runs(tmp_path / "a", recs)
+    sweep = tmp_path / "sweep"
+    _write_runs(sweep, campaign({"none": (1.5, "none", "pid")}, seeds=1))
+    doc = _sweep("dnac2+pid_i")
+    doc["rows"] += _sweep("indi+pid_i", bad_at=2.5)["rows"]
+    (sweep / "delay.json").write_text(json.dumps(doc))
+    assert w.main([f"x500={tmp_path / 'a'}", "--delay", f"x500={sweep}"]) == 0
+    text = capsys.readouterr().out
+    row = next(line for line in text.splitlines() if line.startswith("| x500"))
+    assert row.startswith("| x500 | exp1_circle | python | `dnac2+pid_i` |") and "vs `mrac+pid_i`" in row
+    assert "excluded for no delay margin" in text and "`indi+pid_i` (held +0 ms)" in text
