@@ -177,3 +177,37 @@ def test_a_label_without_a_delay_margin_is_neither_recommended_nor_the_strongest
     row = next(line for line in text.splitlines() if line.startswith("| x500"))
     assert row.startswith("| x500 | exp1_circle | python | `dnac2+pid_i` |") and "vs `mrac+pid_i`" in row
     assert "excluded for no delay margin" in text and "`indi+pid_i` (held +0 ms)" in text
+
+
+def test_two_tunings_compete_as_tagged_labels_each_judged_by_the_sweep_that_flew_it(tmp_path, capsys):
+    """DIR:TAG: a second tuning's evaluation joins the group as LABEL:TAG; each label's
+    delay margin comes from the sweep that flew its parameters."""
+    def runs(spec, gains, seeds=10):
+        recs = campaign(spec, seeds=seeds)
+        for r in recs:
+            r["params"] = {"g": gains.get(r["controller"], 0.0)}
+        return recs
+
+    a = {"pid_ff": (0.28, "none", "pid_ff"), "indi+pid_ff": (0.25, "indi", "pid_ff"),
+         "dnac2+pid_ff": (0.235, "dnac2", "pid_ff")}
+    b = {"pid_ff": (0.32, "none", "pid_ff"), "indi+pid_ff": (0.234, "indi", "pid_ff")}
+    _write_runs(tmp_path / "A", runs(a, {"indi+pid_ff": 1.0, "dnac2+pid_ff": 2.0}))
+    _write_runs(tmp_path / "B", runs(b, {"indi+pid_ff": 9.0}))
+    for k, gains, bad in (("SA", {"indi+pid_ff": 1.0, "dnac2+pid_ff": 2.0}, None), ("SB", {"indi+pid_ff": 9.0}, 2.5)):
+        swept = runs({f"{lab}@delay0ms": (0.3, "x", "pid_ff") for lab in gains}, {f"{lab}@delay0ms": g
+                                                                                   for lab, g in gains.items()}, 1)
+        _write_runs(tmp_path / k, swept)
+        doc = {"backend": "python", "levels_ms": [0.0, 2.5, 5.0, 10.0, 20.0], "rows": []}
+        for lab in gains:
+            doc["rows"] += _sweep(lab, bad_at=bad if lab == "indi+pid_ff" else None)["rows"]
+        (tmp_path / k / "delay.json").write_text(json.dumps(doc))
+    assert w.main([f"x500={tmp_path / 'A'}", f"x500={tmp_path / 'B'}:s1", "--delay", f"x500={tmp_path / 'SB'}",
+                   "--delay", f"x500={tmp_path / 'SA'}"]) == 0
+    text = capsys.readouterr().out
+    row = next(line for line in text.splitlines() if line.startswith("| x500"))
+    # B's INDI has the lowest error but no delay margin; A's INDI holds and is the reference
+    assert row.startswith("| x500 | exp1_circle | python | `dnac2+pid_ff` |") and "vs `indi+pid_ff`" in row
+    assert ">= 5 periods (+20 ms" in row
+    assert "`indi+pid_ff:s1` (held +0 ms)" in text
+    # the tag keeps two tunings' records apart (one label would mix them)
+    assert w.tag_labels([{"controller": "x"}], "s1") == [{"controller": "x:s1"}] and w.tag_labels([], None) == []

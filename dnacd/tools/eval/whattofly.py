@@ -2,7 +2,7 @@
 
 Run::
 
-    python -m dnacd.tools.eval.whattofly [AIRFRAME=]RESULTS_DIR... [--delay [AIRFRAME=]SWEEP_DIR]...
+    python -m dnacd.tools.eval.whattofly [AIRFRAME=]RESULTS_DIR[:TAG]... [--delay [AIRFRAME=]SWEEP_DIR]...
         [--cpu STEP.json] [--out FILE] [--into DOC.md]
 
 Inputs:
@@ -10,9 +10,13 @@ Inputs:
 - RESULTS_DIR: the ``--out`` directory of ``dnacd eval`` runs (their
   ``runs/*/*/seed*/metrics.json`` and ``lost.json``, :func:`report.collect`).
   ``AIRFRAME=`` names the airframe its records flew; without it the record's
-  ``vehicle`` field, else ``vehicle <first 8 of vehicle_sha256>``.
+  ``vehicle`` field, else ``vehicle <first 8 of vehicle_sha256>``. ``:TAG``
+  renames its labels LABEL:TAG: two tunings of a label (two tuned files, each
+  evaluated on the same seeds) then compete as two candidates, paired by seed.
 - SWEEP_DIR: the ``--out`` of ``dnacd eval --experiment delay`` (its
-  ``delay.json`` and the records' scenario) for the delay margin.
+  ``delay.json`` and the records' scenario) for the delay margin; several per
+  airframe and scenario: a label's margin comes from the one that flew its
+  parameters (a tagged label by its name without the tag).
 - STEP.json: ``python -m dnacd.tools.bench.controller_step --json STEP.json``
   (each controller's update() p50 [us], each training cycle [ms]) for the CPU cost.
 
@@ -64,6 +68,10 @@ from dnacd.tools.eval import report
 # [control periods] is not recommended, nor the strongest baseline: one tick of
 # extra delay is what a real link adds (DESIGN.md, "Timing").
 MIN_DELAY_PERIODS = 1.0
+
+# RESULTS_DIR:TAG: the directory's labels become LABEL:TAG, so two tunings of one
+# label (two tuned files, two evaluations) are two candidates in one group.
+TAG_SEP = ":"
 
 BEGIN = "<!-- BEGIN what to fly -->"
 END = "<!-- END what to fly -->"
@@ -194,10 +202,11 @@ def what_to_fly(results: list[tuple[str | None, list[dict], list[dict]]], delays
         for x in lost:
             a = af or airframe_of(x)
             seen.setdefault((a, report.group_key(x)), ([], []))[1].append(x)
-    sweeps = {}
+    sweeps: dict = {}
     for af, recs, doc in delays:
         for r in recs[:1]:
-            sweeps[(af or airframe_of(r), r["scenario"], doc.get("backend") or "python")] = (doc, recs)
+            sweeps.setdefault((af or airframe_of(r), r["scenario"], doc.get("backend") or "python"), []).append(
+                (doc, recs))
     for (a, key), (recs, lost) in seen.items():
         if " [link " in key or not recs:
             continue  # the default link only
@@ -205,26 +214,43 @@ def what_to_fly(results: list[tuple[str | None, list[dict], list[dict]]], delays
         any_r = next(iter(by.values()))[0]
         backend = any_r.get("backend") or "python"
         rate = control_rate_hz(backend)
-        doc, srecs = sweeps.get((a, any_r["scenario"], backend), (None, []))
+        docs = sweeps.get((a, any_r["scenario"], backend), [])
+        margins = {lb: _sweep_margin(by[lb], lb, docs, rate) for lb in by}
         no_margin = {}
-        for lb in by if doc is not None else ():
-            if _other_tuning(by[lb], [r for r in srecs if _swept_label(r) == lb]):
-                continue  # the sweep says nothing of this tuning
-            dm = delay_margin(doc, lb, rate)
+        for lb, (dm, _) in margins.items():
             if dm is not None and (dm["held_ms"] is None or dm["held_periods"] < MIN_DELAY_PERIODS):
                 no_margin[lb] = "did not hold +0 ms" if dm["held_ms"] is None else f"held +{dm['held_ms']:g} ms"
         rec = recommend(by, lost, no_margin)
         lab = rec["recommended"]
-        other = bool(lab) and _other_tuning(by[lab], [r for r in srecs if _swept_label(r) == lab])
+        dm, other = margins[lab] if lab else (None, False)
         rec.update(airframe=a, group=key, scenario=any_r["scenario"], backend=backend, rate_hz=rate,
                    seeds=min(len(rs) for rs in by.values()),
-                   delay=delay_margin(doc, lab, rate) if doc is not None and lab and not other else None,
-                   delay_swept=doc is not None, delay_other_tuning=other,
+                   delay=dm, delay_swept=bool(docs), delay_other_tuning=other,
                    cpu=cpu_cost(step, report.controller_name(by[lab][0]), by[lab][0].get("params"), rate)
                    if step is not None and lab else None)
         rows.append(rec)
     rows.sort(key=lambda r: (r["airframe"], r["scenario"], r["backend"]))
     return rows
+
+
+def _sweep_margin(results: list[dict], label: str, docs: list[tuple[dict, list[dict]]],
+                  rate_hz: float) -> tuple[dict | None, bool]:
+    """(:func:`delay_margin` of ``label`` from the first sweep that flew it with the
+    parameters of its ``results`` records, or None; whether a sweep flew that name
+    with other parameters only). A tagged label (``dnac2+pid_ff:s1``) is looked up
+    by its name without the tag. A sweep without records of the label (its
+    delay.json alone) is taken as it is."""
+    name = label.split(TAG_SEP)[0]
+    other = False
+    for doc, srecs in docs:
+        swept = [r for r in srecs if _swept_label(r) == name]
+        if _other_tuning(results, swept):
+            other = True
+            continue
+        dm = delay_margin(doc, name, rate_hz)
+        if dm is not None:
+            return dm, False
+    return None, other
 
 
 def _swept_label(r: dict) -> str:
@@ -330,6 +356,17 @@ def splice(doc: str, sec: str) -> str:
     return doc[:i] + sec.rstrip("\n") + doc[j + len(END):]
 
 
+def _tagged(path: str) -> tuple[str, str | None]:
+    """``DIR:TAG`` -> (DIR, TAG); a path that exists as given, or has no tag, -> (path, None)."""
+    d, sep, tag = path.rpartition(TAG_SEP)
+    return (d, tag) if sep and tag and not Path(path).exists() and "/" not in tag else (path, None)
+
+
+def tag_labels(recs: list[dict], tag: str | None) -> list[dict]:
+    """Copies of ``recs`` with ``controller`` (the label) as LABEL:TAG; ``recs`` when no tag."""
+    return recs if not tag else [dict(r, controller=f"{r['controller']}{TAG_SEP}{tag}") for r in recs]
+
+
 def _named(text: str) -> tuple[str | None, str]:
     name, sep, path = text.partition("=")
     return (name, path) if sep and not Path(text).exists() else (None, text)
@@ -337,7 +374,8 @@ def _named(text: str) -> tuple[str | None, str]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m dnacd.tools.eval.whattofly", description=__doc__.splitlines()[0])
-    ap.add_argument("results", nargs="+", metavar="[AIRFRAME=]RESULTS_DIR", help="dnacd eval --out directories")
+    ap.add_argument("results", nargs="+", metavar="[AIRFRAME=]RESULTS_DIR[:TAG]",
+                    help="dnacd eval --out directories (:TAG: its labels as LABEL:TAG, e.g. another tuning)")
     ap.add_argument("--delay", action="append", default=[], metavar="[AIRFRAME=]SWEEP_DIR",
                     help="a dnacd eval --experiment delay --out directory (repeatable)")
     ap.add_argument("--cpu", metavar="STEP.json", help="python -m dnacd.tools.bench.controller_step --json output")
@@ -348,10 +386,11 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for t in args.results:
         af, d = _named(t)
+        d, tag = _tagged(d)
         if not Path(d).is_dir():
             print(f"whattofly: {d}: not a directory", file=sys.stderr)
             return 2
-        results.append((af, report.collect(d), report.collect_lost(d)))
+        results.append((af, tag_labels(report.collect(d), tag), tag_labels(report.collect_lost(d), tag)))
     delays = []
     for t in args.delay:
         af, d = _named(t)
