@@ -70,18 +70,27 @@ def test_torque_ratio_comes_from_the_scenarios_vehicle():
         runner.rosflight_torque_ratio({"vehicle": "no_such_frame"})
 
 
-@pytest.mark.parametrize("racer, base, bottle", [("exp1_circle_racer", "exp1_circle", 1),
-                                                 ("exp2_rose_racer", "exp2_rose", 2)])
-def test_racer_scenarios_keep_the_disturbance_tables(racer, base, bottle):
-    """Every table of the paper's scenario but the bottle's attach point and volume (stated in the file)."""
+@pytest.mark.parametrize("racer, base, bottle, walls", [("exp1_circle_racer", "exp1_circle", 1, None),
+                                                        ("exp2_rose_racer", "exp2_rose", 2, 1)])
+def test_racer_scenarios_keep_the_disturbance_tables(racer, base, bottle, walls):
+    """Every table of the paper's scenario but the bottle's attach point and volume and the
+    walls' pull and tilt, scaled by the racer's hover thrust (and arm) (stated in the file)."""
     r, _ = load_raw(racer)
     b, _ = load_raw(base)
     assert r["vehicle"] == "quad_racer" and r["name"] == racer
     assert r["trajectory"] == b["trajectory"] and r["duration_s"] == b["duration_s"]
     assert len(r["disturbance"]) == len(b["disturbance"])
     for i, (dr, db) in enumerate(zip(r["disturbance"], b["disturbance"])):
-        if i != bottle:
+        if i not in (bottle, walls):
             assert dr == db
+    if walls is not None:
+        wr, wb = r["disturbance"][walls], b["disturbance"][walls]
+        assert wr["type"] == "walls" and {k for k in wb if wr[k] != wb[k]} == {"force_max_n", "torque_max_nm"}
+        racer_v, comp = load_vehicle("quad_racer"), load_vehicle("quad_companion")
+        weight = racer_v.mass_kg / comp.mass_kg
+        assert wr["force_max_n"] == pytest.approx(wb["force_max_n"] * weight, rel=2e-3)
+        assert wr["torque_max_nm"] == pytest.approx(
+            wb["torque_max_nm"] * weight * racer_v.arm_m / comp.arm_m, rel=2e-3)
     changed = {k for k in b["disturbance"][bottle] if r["disturbance"][bottle][k] != b["disturbance"][bottle][k]}
     assert changed == {"attach_body_m", "liquid_volume_ml"}
     assert load_scenario(racer).vehicle == "quad_racer"
