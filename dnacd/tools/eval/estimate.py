@@ -42,9 +42,10 @@ def split(cols: dict, warmup_s: float) -> dict:
     m = metrics.window_mask(cols["t_s"], warmup_s)
     if not m.any():
         raise metrics.MetricsError(f"no truth rows in the window t_s >= {warmup_s} s")
+    er, ep = metrics.attitude_errors(cols)  # target - truth, the evaluation's own definition
     r, p, re_, pe = (cols[k][m] for k in ("roll", "pitch", "roll_est", "pitch_est"))
     rt, pt = cols["roll_target"][m], cols["pitch_target"][m]
-    return {"attitude_l2_deg": _l2(rt - r, pt - p), "estimate_l2_deg": _l2(r - re_, p - pe),
+    return {"attitude_l2_deg": _l2(er[m], ep[m]), "estimate_l2_deg": _l2(r - re_, p - pe),
             "tracking_est_l2_deg": _l2(rt - re_, pt - pe)}
 
 

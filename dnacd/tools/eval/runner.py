@@ -113,9 +113,8 @@ def pid_i_gains(raw: dict | None = None) -> dict:
         ref, ap = load_vehicle("quad_companion").autopilot, load_vehicle(name).autopilot
     except VehicleError as e:
         raise EvalError(str(e)) from None
-    return {ax: (PID_I_GAIN if name == "quad_companion"
-                 else round(PID_I_GAIN * float(ap[f"{ax}_p"]) / float(ref[f"{ax}_p"]), 6))
-            for ax in ("roll", "pitch")}
+    # On quad_companion the ratio is exactly 1.0, so PID_I_GAIN comes back bit for bit.
+    return {ax: round(PID_I_GAIN * float(ap[f"{ax}_p"]) / float(ref[f"{ax}_p"]), 6) for ax in ("roll", "pitch")}
 
 # ROSflight's torque unit per sim_link's on quad_companion: 1.0 roll/pitch is
 # 2.25 N m there against 6.364 N m here (sim_link/vehicles/quad_companion.toml
