@@ -245,3 +245,25 @@ def test_a_run_that_flew_a_since_re_recorded_step_record_is_flown_again(tmp_path
     assert done_with({"record_sha256": "0" * 16}) is None  # flew another recording
     assert done_with({"record": "companion_dev.json"}) is not None  # before the field existed
     assert done_with(None) is not None
+
+
+def test_the_firmware_guard_trips_are_cuts_of_the_flight():
+    # rosflight backend: sim_link's summary carries the firmware's OFFSET_STATUS account
+    fw = {"fw_gated": "osc_guard", "fw_osc_trips": 1, "fw_applied_share": 0.02, "fw_steps_armed": 1000,
+          "fw_steps_applied": 20, "fw_rejected_stale": 0, "fw_rejected_replay": 0}
+    assert runner.flight_cuts({}, fw) == {runner.FW_GUARD_CUT: 1}
+    assert runner.flight_cuts({"oscillation": 2}, fw) == {"oscillation": 2, runner.FW_GUARD_CUT: 1}
+    assert runner.flight_cuts({}, {**fw, "fw_osc_trips": 0}) == {}
+    assert runner.fw_offset_fields(fw)["applied_share"] == 0.02
+    assert runner.fw_offset_fields(fw)["osc_trips"] == 1
+    # the Python autopilot has no firmware account
+    assert runner.flight_cuts({"saturation": 1}, {"ticks": 10}) == {"saturation": 1}
+    assert runner.fw_offset_fields({"ticks": 10}) is None
+    # what every consumer then sees: the tuner's judge and what-to-fly's clean rule
+    from dnacd.tools.eval import whattofly
+    from dnacd.tools.tune import objective
+
+    rec = {"cuts": runner.flight_cuts({}, fw), "would_have_crashed": None}
+    assert not whattofly.clean([rec], 0)
+    f = objective.Flight(seed=100, step=False, l2_deg=1.0, cuts=sum(rec["cuts"].values()))
+    assert objective.judge([f])[1] is False

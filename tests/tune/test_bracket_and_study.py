@@ -93,7 +93,7 @@ def test_judge_applies_one_rule():
     ok = [F(100, False, 1.0), F(101, False, 2.0), F(100, True, 0.5, overshoot=0.05)]
     assert objective.judge(ok) == (1.5, True, [])
     v, feas, why = objective.judge([F(100, False, 1.0, cuts=1), F(100, True, 0.5, overshoot=0.2)])
-    assert (v, feas) == (1.0, False) and why == ["seed 100: 1 watchdog cut(s)", "step test: overshoot 20.0 % > 10 %"]
+    assert (v, feas) == (1.0, False) and why == ["seed 100: 1 cut(s) (the daemon's watchdog or the firmware's guard)", "step test: overshoot 20.0 % > 10 %"]
     v, feas, why = objective.judge([F(100, False, 1.0, saturation_pct=6.0), F(100, True, 0.5, overshoot=0.0)])
     assert not feas and "authority limit 6.0 % > 5 %" in why[0]
     v, feas, why = objective.judge([F(100, False, error="EvalError: boom"), F(100, True, overshoot=0.0)])
@@ -112,7 +112,7 @@ def test_judge_delay_margin():
     assert (v, feas) == (1.5, False) and why == [
         "delay margin: attitude L2 1.510 deg > 1.5 x 1.000 deg (seed 100 at the nominal delay)"]
     v, feas, why = objective.judge(nominal + [F(100, False, 1.1, cuts=2, margin=True)])
-    assert not feas and why == ["delay margin: 2 watchdog cut(s)"]
+    assert not feas and why == ["delay margin: 2 cut(s) (the daemon's watchdog or the firmware's guard)"]
     v, feas, why = objective.judge(nominal + [F(100, False, margin=True, lost="vehicle lost at t = 5.9 s")])
     assert (v, feas) == (1.5, False) and why == ["delay margin: vehicle lost at t = 5.9 s"]
     v, feas, why = objective.judge(nominal + [F(100, False, math.nan, margin=True)])

@@ -802,8 +802,11 @@ def run_one(spec: RunSpec, out: str | Path, *, wall_timeout_s: float | None = No
         "link_model_spec": spec.link_model_spec, "link_model": summary.get("link_model"),
         **link_delay_fields(summary.get("link_model")),
         # Cuts during the flight: the last status taken while sim_link still ran
-        # (after it ends the daemon cuts on the silent link, which is not a result).
-        "cuts": st.get("watchdog", {}).get("cuts", {}),
+        # (after it ends the daemon cuts on the silent link, which is not a result),
+        # with the firmware's own oscillation-guard trips (rosflight backend).
+        "cuts": flight_cuts(st.get("watchdog", {}).get("cuts", {}), summary),
+        # The firmware's account of the offsets (rosflight backend; None on the Python autopilot).
+        "fw_offset": fw_offset_fields(summary),
         # How close the flight came to each watchdog rule (docs/watchdog.md), same status.
         "watchdog_peaks": st.get("watchdog", {}).get("peaks", {}),
         "watchdog_latched": st.get("watchdog", {}).get("latched"),
@@ -821,6 +824,33 @@ def run_one(spec: RunSpec, out: str | Path, *, wall_timeout_s: float | None = No
     tmp_p.write_text(json.dumps(rec, indent=1, default=_jsonable))
     os.replace(tmp_p, rdir / "metrics.json")
     return rec
+
+
+FW_GUARD_CUT = "fw_osc_guard"  # the cuts key of the firmware's oscillation-guard trips
+
+
+def flight_cuts(daemon_cuts: dict, summary: dict) -> dict:
+    """A flight's cuts {reason: count}: the daemon watchdog's, and on the
+    rosflight backend the firmware's oscillation-guard trips (sim_link's
+    ``fw_osc_trips``) as FW_GUARD_CUT. The guard latches the offset off for the
+    rest of the flight, so a flight it tripped in flew the PID alone from then
+    on: every consumer of ``cuts`` (the tuner's judge, what to fly, the delay
+    sweep) must see it as the cut it is."""
+    cuts = dict(daemon_cuts or {})
+    trips = summary.get("fw_osc_trips")
+    if trips:
+        cuts[FW_GUARD_CUT] = int(trips)
+    return cuts
+
+
+def fw_offset_fields(summary: dict) -> dict | None:
+    """The firmware's OFFSET_STATUS account of the flight from sim_link's
+    summary (None when the backend has none): the share of armed steps the
+    offset was applied, the guard's trips and the gate at the end."""
+    if "fw_gated" not in summary:  # the Python autopilot
+        return None
+    return {k: summary.get(f"fw_{k}") for k in ("applied_share", "osc_trips", "gated", "steps_armed",
+                                                "steps_applied", "rejected_stale", "rejected_replay")}
 
 
 def link_delay_fields(lm: dict | None) -> dict:

@@ -202,7 +202,8 @@ def judge(flights: list[Flight], *, overshoot_max: float = OVERSHOOT_MAX,
     not the delay-margin flight; PENALTY_DEG if a flight failed or a tracking
     flight lost the vehicle or would have crashed). Infeasible, with a reason
     each, when: a flight failed, lost the vehicle or would have crashed; any
-    flight had a watchdog cut; any tracking or step flight's saturation_pct >
+    flight had a cut (the daemon's watchdog, or the firmware's oscillation
+    guard on the rosflight backend: runner.flight_cuts); any tracking or step flight's saturation_pct >
     saturation_max_pct; the step test's overshoot > overshoot_max; the
     delay-margin flight's attitude L2 > margin_error_ratio x the nominal L2 of
     its seed.
@@ -220,7 +221,7 @@ def judge(flights: list[Flight], *, overshoot_max: float = OVERSHOOT_MAX,
         if f.crashed:
             reasons.append(f"{what}: {f.crashed}")
         if f.cuts:
-            reasons.append(f"{what}: {f.cuts} watchdog cut(s)")
+            reasons.append(f"{what}: {f.cuts} cut(s) (the daemon's watchdog or the firmware's guard)")
         if f.margin:
             nom = [t.l2_deg for t in track if t.seed == f.seed and not (t.error or t.lost)]
             if nom and not f.l2_deg <= margin_error_ratio * nom[0]:
