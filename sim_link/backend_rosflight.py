@@ -28,7 +28,9 @@ Physics, disturbances, trajectory, faults and ground truth are sim_link's
 
 Before t = 0 the vehicle sits in a jig at its initial pose (physics frozen,
 IMU at rest): the firmware boots, calibrates the accelerometer
-(ROSFLIGHT_CMD ACCEL_CALIBRATION), its estimator initialises, it is armed
+(ROSFLIGHT_CMD ACCEL_CALIBRATION; a tilted initial pose is shown to it level
+for that, then as it is until the estimate has converged to it), its
+estimator initialises, it is armed
 with the RC arm switch, offboard commands start and the RC throttle is raised
 (TAKE_MIN_THR: throttle = min(RC, offboard)); then the jig releases the
 vehicle in hover. The FCU clock at release is ``fcu_epoch_us``.
@@ -49,6 +51,7 @@ import threading
 import time
 
 from sim_link import sensors
+from sim_link.attitude import euler_to_quat
 from sim_link.linkmodel import LinkModel, due, for_run
 from sim_link.rosflight import dialect, locate
 from sim_link.rosflight.sim_protocol import (BARO_VALID, BATTERY_VALID, MAG_VALID, RC_VALID, SimClient, Step)
@@ -88,6 +91,12 @@ RX_LOG_COLUMNS = (
 
 
 JIG_CATCH_UP_S = 2.0  # longest wall wait for the companion after the jig [s]
+# A tilted start: the jig shows the firmware a level vehicle for this many IMU
+# samples (its ACCEL_CALIBRATION takes 1000 from the command, sent before the
+# first; a margin for the start), then the initial pose until the estimate is
+# within this of it on roll and pitch [rad].
+JIG_CALIBRATION_STEPS = 1100
+JIG_ESTIMATE_TOL_RAD = 0.002
 
 
 class BackendError(RuntimeError):
@@ -362,21 +371,24 @@ class RosflightLink:
             self.transport.send_batch(out)
             self.c["tx_frames"] += len(out)
 
-    def _sensors(self, jig: bool) -> Step:
+    def _sensors(self, jig: bool, level: bool = False) -> Step:
+        """The IMU sample of this step; ``level``: as if the jig held the vehicle
+        level at its yaw (the accelerometer calibration of a tilted start)."""
         sim = self.sim
         ph = sim.phys
         g = sim.vp.gravity_mps2
         acc = (0.0, 0.0, 0.0) if jig else ph.last_acc_ned
         gyro = sim.sensed_gyro if not jig else tuple(sim.gyro_noise)
+        q = euler_to_quat(0.0, 0.0, ph.euler()[2]) if level else ph.quat
         v, i = sensors.battery(sum(ph.motor_thrust_n))
         return Step(
-            time_us=self.fcu_us, accel=sensors.specific_force_body(ph.quat, acc, g), gyro=gyro,
-            baro_pressure=sensors.baro_pressure_pa(ph.pos_ned[2]), mag=sensors.mag_body(ph.quat),
+            time_us=self.fcu_us, accel=sensors.specific_force_body(q, acc, g), gyro=gyro,
+            baro_pressure=sensors.baro_pressure_pa(ph.pos_ned[2]), mag=sensors.mag_body(q),
             battery_voltage=v, battery_current=i, rc=tuple(self.faults.rc(self.t_s, list(self.rc))),
             flags=RC_VALID | BARO_VALID | MAG_VALID | BATTERY_VALID)
 
-    def _step(self, jig: bool = False):
-        self.reply = self.sil.sim.step(self._sensors(jig))
+    def _step(self, jig: bool = False, level: bool = False):
+        self.reply = self.sil.sim.step(self._sensors(jig, level))
         self._pump_fw()
         return self.reply
 
@@ -444,14 +456,32 @@ class RosflightLink:
         self.reef_sock.sendto(self._reef.rosflight_cmd_encode(self.mav.ROSFLIGHT_CMD_ACCEL_CALIBRATION)
                               .pack(self._reef), self.sil_mav_addr)
         n = 0
+        # A tilted start (the step test's upset): the accelerometer calibration
+        # takes whatever it sees as level, so the jig holds the vehicle level for
+        # it, then at its initial pose until the estimator has converged there.
+        roll0, pitch0, _ = self.sim.phys.euler()
+        tilted = abs(roll0) > 1e-9 or abs(pitch0) > 1e-9
         # 1000 samples of calibration; FILT_INIT_T (3 s) of estimator start-up.
         while n < 1400 or (self.reply.error_codes & ~0x00):
             self.fcu_epoch_us += IMU_US
-            self._step(jig=True)
+            self._step(jig=True, level=tilted and n < JIG_CALIBRATION_STEPS)
             n += 1
             self._release_tx()
             if n > 4000:
                 raise BackendError(f"firmware not ready in the jig: {self._errors(self.reply.error_codes)}")
+        if tilted:
+            n0 = n
+            while max(abs(self.att_est[0] - roll0), abs(self.att_est[1] - pitch0)) > JIG_ESTIMATE_TOL_RAD:
+                self.fcu_epoch_us += IMU_US
+                self._step(jig=True)
+                n += 1
+                self._release_tx()
+                if n - n0 > 4000:
+                    raise BackendError(f"the estimator did not converge to the initial pose in the jig: estimate "
+                                       f"roll {self.att_est[0]:.4f} pitch {self.att_est[1]:.4f} rad, pose roll "
+                                       f"{roll0:.4f} pitch {pitch0:.4f} rad")
+            self.log(f"sim_link: the estimate reached the tilted initial pose {(n - n0) * IMU_US / 1e6:.2f} s "
+                     f"after the level calibration")
         self.rc[4] = 2000  # arm switch
         while not self.reply.armed:
             self.fcu_epoch_us += IMU_US
@@ -468,7 +498,9 @@ class RosflightLink:
             self.fcu_epoch_us += IMU_US
             self._send_offboard()
             self._step(jig=True)
-            if min(self.reply.motors) > applied:
+            m = self.reply.motors
+            # (a tilted start's attitude error drives one motor pair to idle: there the mean is the throttle)
+            if (sum(m) / len(m) if tilted else min(m)) > applied:
                 break
         else:
             raise BackendError(f"offboard throttle not applied in the jig: motors {self.reply.motors}")

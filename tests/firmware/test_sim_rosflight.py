@@ -180,3 +180,20 @@ def test_sil_takes_a_burst_of_offsets(built):
         sock.close()
     finally:
         sil.stop()
+
+
+def test_a_tilted_start_is_calibrated_level_and_released_at_its_pose(built, tmp_path):
+    """The step test's upset on the firmware (dnacd.tools.tune.objective.STEP_BACKENDS):
+    the jig shows the accelerometer calibration a level vehicle, then holds it at
+    the scenario's 0.2 rad roll until the estimate is there; released, the PID
+    brings it back. (Calibrated at the tilt, the firmware took it as level and the
+    roll error stayed between -0.29 and -0.13 rad.)"""
+    scn = tmp_path / "tilted.toml"
+    scn.write_text('base = "hover"\n[initial]\nrpy_rad = [0.2, 0.0, 0.0]\n')
+    d, s, _ = fly(built, tmp_path, "tilted", scenario=str(scn), duration=2.0)
+    assert s["fw_armed"] and s["fw_error_codes"] == 0, s
+    assert d["roll"][0] == pytest.approx(0.2, abs=1e-6)
+    assert d["roll_est"][1] == pytest.approx(0.2, abs=0.003)  # converged in the jig
+    assert abs(d["roll"][-1]) < 0.03 and abs(d["roll_est"][-1] - d["roll"][-1]) < 0.01
+    # it waits in the jig for the estimate: released well after a level start's ~3.55 s
+    assert s["fcu_epoch_us"] / 1e6 > 3.55 + 1.0

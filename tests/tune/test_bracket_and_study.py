@@ -173,8 +173,9 @@ def test_a_trial_flies_the_seeds_and_the_step_test_with_the_same_parameters():
     assert rstep.scenario == "hover" and rstep.variant.scenario["vehicle"] == "quad_racer"
     assert runner.scenario_table("hover", rstep.variant.scenario)[0]["vehicle"] == "quad_racer"
     rf = objective.trial_specs("exp1_circle", v, [100], 30.0, "rosflight")
-    assert len(rf) == 2 and not any(s.scenario == "hover" for s in rf)  # no step test there: see STEP_BACKENDS
-    assert rf[1].faults == ("latency:0:1e9:delay_ms=2.5,direction=rx",)  # 1 period of 400 Hz
+    assert len(rf) == 3 and rf[1].scenario == "hover" and rf[1].backend == "rosflight"  # the step test there too
+    assert rf[1].variant.scenario["initial"]["rpy_rad"] == [objective.STEP_RAD, 0.0, 0.0]
+    assert rf[2].faults == ("latency:0:1e9:delay_ms=2.5,direction=rx",)  # 1 period of 400 Hz
     # pid_i's dims land in the autopilot's keys (sim_link units) or the firmware's (x 2.828)
     pv = spaces.flight_variant(spaces.base_variant("pid_i", "python", "exp1_circle", None)[0],
                                spaces.space_for("none", "pid_i", "python"),

@@ -254,8 +254,7 @@ def write_summary(out: Path, summary: list, scenario: str, backend: str, seeds: 
               f"authority limit, or > {100 * objective.OVERSHOOT_MAX:g} % overshoot from a "
               f"{objective.STEP_RAD:g} rad roll step (docs/eval.md, Tuning)"
               + ("." if backend in objective.STEP_BACKENDS else
-                 f"; no step test on the {backend} backend (objective.STEP_BACKENDS: its jig's accelerometer "
-                 "calibration takes the initial tilt as level).")
+                 f"; no step test on the {backend} backend (objective.STEP_BACKENDS).")
               + (f" Link model `{link_model}`." if link_model else "")
               + (f" Delay margin: seed {seeds[0]} flown again at {objective.MARGIN_DELAY_FACTOR:g}x the link's "
                  f"nominal sample -> applied delay (`--fault {margin}`); infeasible if it is cut, loses the "

@@ -26,12 +26,12 @@ SATURATION_MAX_PCT = 5.0  # share of flight time the added torque sits at its au
 STEP_RAD = 0.2            # step test: initial roll [rad], hover, no disturbance
 STEP_DURATION_S = 3.0     # step test length [s sim]
 STEP_SCENARIO = "hover"
-# Backends the step test means something on. Not rosflight: sim_link's jig holds
-# the vehicle at its initial pose through the firmware's accelerometer
-# calibration, which takes that pose as level; flown from 0.2 rad the roll error
-# stays between -0.29 and -0.13 rad for the 3 s (PID alone, seed 100), so there
-# is no recovery to measure. There the overshoot part of the rule is not applied.
-STEP_BACKENDS = ("python",)
+# Backends the step test is flown on: both. (On rosflight it needs sim_link's jig
+# to calibrate the accelerometer level and then hold the vehicle at the tilted
+# pose until the firmware's estimate is there: sim_link/backend_rosflight.py.
+# Before that the test was skipped there, and the firmware's tuned pid_ff
+# overshot 52 % from the 0.2 rad upset.)
+STEP_BACKENDS = ("python", "rosflight")
 PENALTY_DEG = 90.0        # objective told to the sampler for a trial whose flight failed [deg]
 # The delay margin: the first tuning seed flown again with the link's nominal
 # sample -> applied delay doubled (an rx latency fault of the nominal delay on
