@@ -248,9 +248,10 @@ def write_summary(out: Path, summary: list, scenario: str, backend: str, seeds: 
     lines = ["# dnacd tune", ""]
     if cmd:
         lines += ["Made by:", "", "    " + cmd, ""]
+    cut = "a cut (the daemon watchdog or the firmware offset guard)" if backend == "rosflight" else "a watchdog cut"
     lines += [f"{scenario} on the {backend} autopilot, tuning seeds {', '.join(map(str, seeds))}, "
               f"{n} trials per label and round; objective: mean attitude L2 (deg) over the seeds; "
-              f"infeasible: a watchdog cut, > {objective.SATURATION_MAX_PCT:g} % of the time at the "
+              f"infeasible: {cut}, > {objective.SATURATION_MAX_PCT:g} % of the time at the "
               f"authority limit, or > {100 * objective.OVERSHOOT_MAX:g} % overshoot from a "
               f"{objective.STEP_RAD:g} rad roll step (docs/eval.md, Tuning)"
               + ("." if backend in objective.STEP_BACKENDS else
