@@ -16,13 +16,20 @@ Without either the build fails with what to set, unless
 DNACD_ALLOW_NO_ROSFLIGHT=1 (then the package speaks the common dialect only and
 says so when asked for rosflight). Editable installs skip this: .ci/setup runs
 ``python -m dnacd.link.dialects --build`` in the tree.
+
+The C extension dnacd.control._dnac_native (the DNAC per-step kernels) is
+optional: without a compiler, or when its compile fails, the build says so and
+goes on, and the installed package runs the pure-Python path
+(dnacd.control.kernels chooses at run time). It is compiled without FMA
+contraction and without fast-math, so its floats are Python's bit for bit.
 """
 
 import importlib.util
 import os
 from pathlib import Path
 
-from setuptools import setup
+from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
 from setuptools.command.build_py import build_py
 from setuptools.command.sdist import sdist
 
@@ -77,4 +84,27 @@ class Sdist(sdist):
         put_dialect(Path(base_dir) / GENERATED_DIR, lambda m: print(m, flush=True))
 
 
-setup(cmdclass={"build_py": BuildPy, "sdist": Sdist})
+class OptionalBuildExt(build_ext):
+    """Builds the native kernels if it can; a failure (no compiler, a compile error) is reported, not fatal."""
+
+    def run(self):
+        try:
+            super().run()
+        except Exception as exc:  # e.g. no compiler at all: raised before any extension is tried
+            print(f"dnacd: native kernels NOT built ({exc}); the pure-Python path will run", flush=True)
+
+    def build_extension(self, ext):
+        try:
+            super().build_extension(ext)
+        except Exception as exc:
+            print(f"dnacd: native kernels NOT built ({exc}); the pure-Python path will run", flush=True)
+
+
+NATIVE = Extension(
+    "dnacd.control._dnac_native", ["dnacd/control/_dnac_native.c"],
+    # Bit-identical to the Python code: no FMA contraction (aarch64 has FMA in its base ISA), no fast-math.
+    extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math", "-std=c11"],
+    optional=True,
+)
+
+setup(cmdclass={"build_py": BuildPy, "sdist": Sdist, "build_ext": OptionalBuildExt}, ext_modules=[NATIVE])

@@ -66,6 +66,43 @@ def _sgn(v: float) -> float:
     return 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
 
 
+def law_pure(net: FeatureNet, W: list, x, x_d, x_d_dot, g: float, K: float, K_s: float) -> tuple:
+    """The control law on Python floats (the reference of the C law, Net.law):
+    (Phi_hat(x), e0, e1, u0, u1, f0, f1) with e = x - x_d [rad], u = g^-1(-K e -
+    K_s sgn(e) + x_d_dot - f_hat) [normalized torque], f_hat = W_hat^T Phi; W the
+    rows [w_roll, w_pitch] of W_hat."""
+    e0 = x[0] - x_d[0]
+    e1 = x[1] - x_d[1]
+    phi = net.forward_pure(x)
+    f0 = 0.0
+    f1 = 0.0
+    for ph, (w0, w1) in zip(phi, W):  # f_hat = W_hat^T Phi
+        f0 += w0 * ph
+        f1 += w1 * ph
+    # sgn(e) written out: this runs every step, a call per axis costs more than the test
+    u0 = (-K * e0 - K_s * (1.0 if e0 > 0.0 else (-1.0 if e0 < 0.0 else 0.0)) + x_d_dot[0] - f0) / g
+    u1 = (-K * e1 - K_s * (1.0 if e1 > 0.0 else (-1.0 if e1 < 0.0 else 0.0)) + x_d_dot[1] - f1) / g
+    return phi, e0, e1, u0, u1, f0, f1
+
+
+def outer_step_pure(phi, W: list, ke0: float, ke1: float, w_max: float) -> None:
+    """W_hat <- Proj(W_hat + Phi [ke0, ke1]) in place on the rows W (the reference
+    of the C outer_step): column i scaled by ke_i; Proj onto ||W_hat||_F <= w_max."""
+    nn = 0.0
+    for ph, w in zip(phi, W):  # W_hat += Gamma_W Phi e^T dt
+        a, b = w
+        w0 = a + ph * ke0
+        w1 = b + ph * ke1
+        w[0] = w0
+        w[1] = w1
+        nn += w0 * w0 + w1 * w1
+    if nn > w_max * w_max:  # projection onto ||W_hat||_F <= w_max
+        scale = w_max / math.sqrt(nn)
+        for w in W:
+            w[0] *= scale
+            w[1] *= scale
+
+
 class DNAC(ControllerBase):
     """The paper's controller behind the common contract (see base.py).
 
@@ -131,23 +168,15 @@ class DNAC(ControllerBase):
     def _law(self, x, x_d, x_d_dot):
         """The control law on floats: (Phi_hat(x), e0, e1, u0, u1) with e = x - x_d
         [rad] and u = g_hat^-1(-K e - K_s sgn(e) + x_d_dot - f_hat) [normalized
-        torque]; sets self.f_hat. Shared with the variants (same floats, same order)."""
+        torque]; sets self.f_hat. Shared with the variants (same floats, same order).
+        In C when the net is (dnacd.control.kernels), else law_pure."""
         p = self.p
-        e0 = x[0] - x_d[0]
-        e1 = x[1] - x_d[1]
-        phi = self.net.forward_fast(x)
-        f0 = 0.0
-        f1 = 0.0
-        for ph, (w0, w1) in zip(phi, self._W):  # f_hat = W_hat^T Phi
-            f0 += w0 * ph
-            f1 += w1 * ph
+        c = self.net.cnet
+        if c is not None:
+            phi, e0, e1, u0, u1, f0, f1 = c.law(self._W, x, x_d, x_d_dot, p.g_hat, p.K, p.K_s)
+        else:
+            phi, e0, e1, u0, u1, f0, f1 = law_pure(self.net, self._W, x, x_d, x_d_dot, p.g_hat, p.K, p.K_s)
         self.f_hat = (f0, f1)
-        g = p.g_hat
-        K = p.K
-        K_s = p.K_s
-        # sgn(e) written out: this runs every step, a call per axis costs more than the test
-        u0 = (-K * e0 - K_s * (1.0 if e0 > 0.0 else (-1.0 if e0 < 0.0 else 0.0)) + x_d_dot[0] - f0) / g
-        u1 = (-K * e1 - K_s * (1.0 if e1 > 0.0 else (-1.0 if e1 < 0.0 else 0.0)) + x_d_dot[1] - f1) / g
         return phi, e0, e1, u0, u1
 
     def _step(self, dt_s, adapt, x, x_dot, x_d, x_d_dot, u_total):
@@ -163,22 +192,9 @@ class DNAC(ControllerBase):
     def _outer_step(self, phi, ke0: float, ke1: float) -> None:
         """W_hat <- Proj(W_hat + Phi [ke0, ke1]), column i scaled by ke_i =
         outer_sign Gamma_W e_i dt (the variants pass their own error and
-        scale). Proj: onto ||W_hat||_F <= w_max."""
-        W = self._W
-        nn = 0.0
-        for ph, w in zip(phi, W):  # W_hat += Gamma_W Phi e^T dt
-            a, b = w
-            w0 = a + ph * ke0
-            w1 = b + ph * ke1
-            w[0] = w0
-            w[1] = w1
-            nn += w0 * w0 + w1 * w1
-        w_max = self._w_max
-        if nn > w_max * w_max:  # projection onto ||W_hat||_F <= w_max
-            scale = w_max / math.sqrt(nn)
-            for w in W:
-                w[0] *= scale
-                w[1] *= scale
+        scale). Proj: onto ||W_hat||_F <= w_max. In C when the net is, else outer_step_pure."""
+        c = self.net.native
+        (outer_step_pure if c is None else c.outer_step)(phi, self._W, ke0, ke1, self._w_max)
 
     def _slow_timescale(self, x, x_dot, u_total) -> None:
         t_us = self._last_t_us

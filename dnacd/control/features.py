@@ -11,6 +11,10 @@ other reading. Both are smooth and bounded on the side that matters.
 Weights are stored in the torch.nn.Linear layout (W: out x in, b: out) so that
 the torch trainer and this forward pass share them without transposes, and a
 numpy forward equals the torch forward to float64 precision (tested).
+
+The per-step forward pass (forward_fast) runs in C when dnacd.control.kernels
+chose the native path: the same operations in the same order, so the same bits
+as forward_pure, the reference.
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ import sys
 from operator import mul
 
 import numpy as np
+
+from dnacd.control import kernels
 
 ACTIVATIONS = ("tanh", "logsigmoid", "sigmoid", "relu", "linear")
 
@@ -101,9 +107,12 @@ class FeatureNet:
     seed: RNG seed for the initial weights (torch.nn.Linear's default init:
     uniform(-1/sqrt(fan_in), 1/sqrt(fan_in)) for W and b, drawn from numpy so
     the daemon's fast path never needs torch).
+    native: None for the run-time choice (dnacd.control.kernels), False for the
+    pure-Python path, True for the C path (ImportError when it is not built).
     """
 
-    def __init__(self, sizes=(2, 3, 4, 8), activations=("tanh", "logsigmoid", "tanh"), seed: int = 0):
+    def __init__(self, sizes=(2, 3, 4, 8), activations=("tanh", "logsigmoid", "tanh"), seed: int = 0,
+                 native: bool | None = None):
         sizes = tuple(int(s) for s in sizes)
         activations = tuple(activations)
         if len(sizes) < 2 or any(s < 1 for s in sizes):
@@ -115,6 +124,7 @@ class FeatureNet:
                 raise ValueError(f"activation {a!r}: must be one of {', '.join(ACTIVATIONS)}")
         self.sizes = sizes
         self.activations = activations
+        self._want_native = native
         rng = np.random.default_rng(seed)
         self.layers: list[tuple[np.ndarray, np.ndarray]] = []
         for n_in, n_out in zip(sizes[:-1], sizes[1:]):
@@ -129,10 +139,28 @@ class FeatureNet:
         # per-call overhead (~1 us a call) would dominate the arithmetic.
         self._fast = [_fast_layer(w.tolist(), b.tolist(), _ACT_F[a])
                       for (w, b), a in zip(self.layers, self.activations)]
+        want = self._want_native
+        # native: the C module (its outer_step too), cnet: these weights in it; None on the pure path.
+        self.native = kernels.native() if want is None else (kernels.load() if want else None)
+        self.cnet = self.native.Net(self.native_spec()) if self.native is not None else None
+
+    def native_spec(self) -> list:
+        """The weights as the C Net takes them: [(w rows, b, activation name), ...]."""
+        return [(w.tolist(), b.tolist(), a) for (w, b), a in zip(self.layers, self.activations)]
 
     def forward_fast(self, x) -> list:
-        """Phi_hat(x) on Python floats: x a sequence of n_in floats -> list of n_out floats.
-        Same numbers as forward() to rounding (tested)."""
+        """Phi_hat(x) on floats: x a sequence of n_in floats -> list of n_out floats,
+        the bits of forward_pure(x) on either path; same numbers as forward() to rounding (tested)."""
+        c = self.cnet
+        if c is not None:
+            return c.forward(x)
+        z = x  # forward_pure inlined: a call more per step would slow the pure path
+        for dense, rows, act in self._fast:
+            z = dense(rows, act, z)
+        return z
+
+    def forward_pure(self, x) -> list:
+        """Phi_hat(x) on Python floats (the reference of the C forward pass)."""
         z = x
         for dense, rows, act in self._fast:
             z = dense(rows, act, z)

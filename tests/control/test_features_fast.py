@@ -38,7 +38,7 @@ def test_forward_fast_is_the_generic_sum_bit_for_bit(sizes):
 
 def test_the_comparison_can_fail():
     # A kernel that adds in another order must be caught by the comparison above.
-    net = FeatureNet((2, 3, 4, 8), seed=1)
+    net = FeatureNet((2, 3, 4, 8), seed=1, native=False)  # it patches the pure kernels
     net._fast = [(lambda rows, act, z: [act(w1 * z[1] + w0 * z[0] + b) for w0, w1, b in rows], r, a)
                  if d is features._dense2 else (d, r, a) for d, r, a in net._fast]
     rng = random.Random(7)
