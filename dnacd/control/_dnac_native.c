@@ -5,7 +5,8 @@
  * Every kernel here does the same IEEE double operations in the same order with
  * the same operands on each side, and calls the libm functions Python's math
  * module calls (tanh, exp, log1p, sqrt), so its outputs are the Python code's bit
- * for bit. That holds only without contraction to FMA and without -ffast-math:
+ * for bit (a NaN where Python has a NaN: which NaN's sign and payload survive
+ * where two meet is the compiler's operand order, in CPython too). That holds only without contraction to FMA and without -ffast-math:
  * setup.py compiles this file with -ffp-contract=off -fno-fast-math, and
  * dnacd.control.kernels runs a start-up self-test against the Python code before
  * it lets the daemon use this module.

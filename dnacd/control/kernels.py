@@ -11,7 +11,8 @@ The C path runs only when
 - this Python's ``sum()`` of floats is plain addition (before 3.12; from 3.12
   on it is compensated and the Python forward pass follows it there), and
 - its start-up self-test gives the Python code's outputs bit for bit on fixed
-  inputs, NaN, infinities, huge values and the projection's bound among them.
+  inputs, NaN, infinities, huge values and the projection's bound among them
+  (a NaN matches any NaN: see _bits).
 
 Otherwise the pure path runs. The choice is made once, at the first use, and
 logged once with its reason; :func:`status` reports it (the daemon's status
@@ -51,9 +52,15 @@ def load():
     return _dnac_native
 
 
+_NAN = b"nan"
+
+
 def _bits(values) -> list:
-    # struct keeps a NaN's sign and payload; float.hex() and == do not.
-    return [struct.pack("<d", float(v)) for v in values]
+    """Each float's 8 bytes (signed zeros, infinities, subnormals distinct), a NaN as
+    one class: where two NaNs meet, IEEE 754 leaves open whose sign and payload
+    the result keeps, and CPython's own ``a + b`` gives either, depending on
+    whether its specialized or generic float add ran."""
+    return [_NAN if v != v else struct.pack("<d", float(v)) for v in values]
 
 
 # Fixed inputs of the self-test: ordinary angles, the signs of zero, a subnormal,
