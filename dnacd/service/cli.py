@@ -429,6 +429,9 @@ def format_status(st: dict) -> str:
         f"offsets:     sent {_num(st.get('offsets_sent'), '{}')}   zero offsets sent "
         f"{_num(st.get('zero_offsets_sent'), '{}')}",
     ]
+    kn = st.get("kernels")
+    if kn:
+        lines.append(f"kernels:     {kn.get('path', '-')} ({kn.get('reason', '-')})")
     mem, wts, bb = st.get("memory"), st.get("weights"), st.get("blackbox")
     if mem or wts or bb:
         parts = []

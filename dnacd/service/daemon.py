@@ -33,6 +33,7 @@ import os
 import time
 
 from dnacd.config import Config, ConfigError
+from dnacd.control import kernels
 from dnacd.core.core import DaemonCore
 from dnacd.extras import check_config as check_extras
 from dnacd.link.codec import Codec
@@ -184,6 +185,7 @@ class Daemon:
             self.close_controller()
             return 1
         self._start_telemetry()
+        kernels.choice()  # made (self-test, one log line) at start-up even where no controller asked
         # Start-up is done: what it built is frozen out of every later collection (gcpolicy.py).
         self.gc = gcpolicy.settle()
         self.phase = "running"
@@ -220,6 +222,7 @@ class Daemon:
         else:
             doc["controller"] = self.cfg.controller.name
         doc["link"] = link
+        doc["kernels"] = kernels.status()  # which step kernels run: native (C) or pure Python, and why
         if self.gc is not None:
             doc["loop"] = dict(doc.get("loop") or {}, gc=self.gc.status())
         if self.memlock is not None:

@@ -269,3 +269,9 @@ def test_native_path_taken_when_built_and_self_tested(monkeypatch):
 def test_the_self_test_catches_one_ulp():
     fake = types.SimpleNamespace(PLAIN_SUM=1, Net=_OffByOneUlpNet, outer_step=outer_step_pure)
     assert kernels.self_test(fake) is not None
+
+
+def test_dnacd_status_says_which_path_runs():
+    from dnacd.service.cli import format_status
+    txt = format_status({"kernels": {"path": "pure", "reason": "pure path forced (DNACD_PURE_PYTHON=1)"}})
+    assert "kernels:     pure (pure path forced (DNACD_PURE_PYTHON=1))" in txt.splitlines(), txt

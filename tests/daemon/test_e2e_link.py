@@ -37,6 +37,9 @@ def test_heartbeat_stream_requests_and_foreign_ids(tmp_path):
     gaps = [b[0] - a[0] for a, b in zip(hb, hb[1:])]
     assert all(0.8 < g < 1.3 for g in gaps), gaps  # 1 Hz
     assert got["intervals"] == {"30": 4000.0, "83": 4000.0, "140": 4000.0, "32": 20000.0}
+    # The step kernels the daemon runs: the choice this process makes from the same tree and environment.
+    from dnacd.control import kernels
+    assert st["kernels"] == kernels.status(), st["kernels"]
     # Frames from system 2 and from component 2 (absurd attitudes) were ignored and counted.
     assert st["link"]["foreign_frames"] > 500
     assert st["vehicle"]["invalid_attitude"] == 0
