@@ -93,7 +93,9 @@ def main(argv: list[str] | None = None) -> int:
         _mark()
         hotpath._feed(pl, frames, hb, WARMUP, WARMUP + a.n)
         _mark()
-        print(f"{a.target}: {pl.core.offsets_sent} offsets, {time.process_time():.1f} s CPU", file=sys.stderr)
+        from dnacd.control import kernels
+        print(f"{a.target}: {pl.core.offsets_sent} offsets, {time.process_time():.1f} s CPU, "
+              f"step kernels {kernels.choice().path}", file=sys.stderr)
     finally:
         pl.core.controller.close()
     return 0
