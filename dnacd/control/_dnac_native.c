@@ -286,19 +286,27 @@ static PyObject *Net_law(NetObject *self, PyObject *const *args, Py_ssize_t narg
     }
     const double e0 = x[0] - xd[0];
     const double e1 = x[1] - xd[1];
-    const double *phi = net_run(self, x);
+    /* Phi into its list first: reading W below may run Python code (a non-float's
+     * __float__), which could reenter this net and overwrite the scratch buffers. */
+    PyObject *phil = list_of(net_run(self, x), self->n_out);
+    if (!phil)
+        return NULL;
     double f0 = 0.0, f1 = 0.0;
     Py_ssize_t n = PyList_GET_SIZE(W);
     if (n > self->n_out) /* zip(phi, W) */
         n = self->n_out;
-    for (Py_ssize_t i = 0; i < n; i++) {
+    for (Py_ssize_t i = 0; i < n && i < PyList_GET_SIZE(W); i++) {
         double w[2];
-        if (read_doubles(PyList_GET_ITEM(W, i), 2, w, "law: W row") < 0)
+        const double ph = PyFloat_AS_DOUBLE(PyList_GET_ITEM(phil, i));
+        if (read_doubles(PyList_GET_ITEM(W, i), 2, w, "law: W row") < 0) {
+            Py_DECREF(phil);
             return NULL;
-        f0 += w[0] * phi[i];
-        f1 += w[1] * phi[i];
+        }
+        f0 += w[0] * ph;
+        f1 += w[1] * ph;
     }
     if (g == 0.0) {
+        Py_DECREF(phil);
         PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
         return NULL;
     }
@@ -307,9 +315,6 @@ static PyObject *Net_law(NetObject *self, PyObject *const *args, Py_ssize_t narg
     /* (-K * e0 - K_s * sgn(e0) + x_d_dot[0] - f0) / g, with -K negated first as Python parses it */
     const double u0 = ((((-K) * e0) - (K_s * s0)) + xdd[0] - f0) / g;
     const double u1 = ((((-K) * e1) - (K_s * s1)) + xdd[1] - f1) / g;
-    PyObject *phil = list_of(phi, self->n_out);
-    if (!phil)
-        return NULL;
     return Py_BuildValue("(Ndddddd)", phil, e0, e1, u0, u1, f0, f1);
 }
 
@@ -367,60 +372,84 @@ static PyObject *outer_step(PyObject *mod, PyObject *const *args, Py_ssize_t nar
     const double w_max = PyFloat_AsDouble(args[4]);
     if (w_max == -1.0 && PyErr_Occurred())
         return NULL;
+    /* Everything is read first (a non-float's __float__ may run Python code), then
+     * computed, then written: nothing is written when an input is bad. */
     PyObject *phi = PySequence_Fast(args[0], "outer_step: phi must be a sequence");
     if (!phi)
         return NULL;
     Py_ssize_t n = PySequence_Fast_GET_SIZE(phi);
     const Py_ssize_t n_rows = PyList_GET_SIZE(W);
-    if (n_rows < n)
+    if (n_rows < n) /* zip(phi, W) */
         n = n_rows;
-    for (Py_ssize_t i = 0; i < n_rows; i++) { /* rows checked first: nothing written on a bad W */
-        PyObject *w = PyList_GET_ITEM(W, i);
-        if (!PyList_Check(w) || PyList_GET_SIZE(w) != 2 || !PyFloat_Check(PyList_GET_ITEM(w, 0)) ||
-            !PyFloat_Check(PyList_GET_ITEM(w, 1))) {
-            Py_DECREF(phi);
-            PyErr_SetString(PyExc_TypeError, "outer_step: each row of W must be a list of 2 floats");
-            return NULL;
+    double stack[3 * 64]; /* the per-step case (8 features) without a malloc */
+    const size_t need = (size_t)(n + 2 * n_rows + 1);
+    double *buf = need <= sizeof(stack) / sizeof(stack[0]) ? stack : PyMem_Malloc(sizeof(double) * need);
+    if (!buf) {
+        Py_DECREF(phi);
+        return PyErr_NoMemory();
+    }
+    double *ph = buf, *w = buf + n; /* w: the rows' [w_roll, w_pitch], row-major */
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (PySequence_Fast_GET_SIZE(phi) <= i) {
+            PyErr_SetString(PyExc_RuntimeError, "outer_step: phi changed size while it was read");
+            goto fail;
         }
+        ph[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(phi, i));
+        if (ph[i] == -1.0 && PyErr_Occurred())
+            goto fail;
+    }
+    for (Py_ssize_t i = 0; i < n_rows; i++) {
+        if (PyList_GET_SIZE(W) != n_rows) {
+            PyErr_SetString(PyExc_RuntimeError, "outer_step: W changed size while it was read");
+            goto fail;
+        }
+        PyObject *row = PyList_GET_ITEM(W, i);
+        if (!PyList_Check(row) || PyList_GET_SIZE(row) != 2) {
+            PyErr_SetString(PyExc_TypeError, "outer_step: each row of W must be a list of 2 numbers");
+            goto fail;
+        }
+        if (read_doubles(row, 2, w + 2 * i, "outer_step: W row") < 0)
+            goto fail;
+    }
+    if (PyList_GET_SIZE(W) != n_rows) {
+        PyErr_SetString(PyExc_RuntimeError, "outer_step: W changed size while it was read");
+        goto fail;
     }
     double nn = 0.0;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        const double ph = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(phi, i));
-        if (ph == -1.0 && PyErr_Occurred()) {
-            Py_DECREF(phi);
-            return NULL;
-        }
-        PyObject *w = PyList_GET_ITEM(W, i);
-        const double w0 = PyFloat_AS_DOUBLE(PyList_GET_ITEM(w, 0)) + ph * ke0;
-        const double w1 = PyFloat_AS_DOUBLE(PyList_GET_ITEM(w, 1)) + ph * ke1;
-        PyObject *f0 = PyFloat_FromDouble(w0), *f1 = PyFloat_FromDouble(w1);
+    for (Py_ssize_t i = 0; i < n; i++) { /* W_hat += Gamma_W Phi e^T dt */
+        const double w0 = w[2 * i] + ph[i] * ke0;
+        const double w1 = w[2 * i + 1] + ph[i] * ke1;
+        w[2 * i] = w0;
+        w[2 * i + 1] = w1;
+        nn += w0 * w0 + w1 * w1;
+    }
+    Py_ssize_t n_write = n;
+    if (nn > w_max * w_max) { /* projection onto ||W_hat||_F <= w_max: every row */
+        const double scale = w_max / sqrt(nn);
+        for (Py_ssize_t i = 0; i < 2 * n_rows; i++)
+            w[i] *= scale;
+        n_write = n_rows;
+    }
+    for (Py_ssize_t i = 0; i < n_write; i++) {
+        PyObject *f0 = PyFloat_FromDouble(w[2 * i]), *f1 = PyFloat_FromDouble(w[2 * i + 1]);
         if (!f0 || !f1) {
             Py_XDECREF(f0);
             Py_XDECREF(f1);
-            Py_DECREF(phi);
-            return NULL;
+            goto fail;
         }
-        PyList_SetItem(w, 0, f0);
-        PyList_SetItem(w, 1, f1);
-        nn += w0 * w0 + w1 * w1;
+        PyObject *row = PyList_GET_ITEM(W, i);
+        PyList_SetItem(row, 0, f0); /* steals f0; the old float's dealloc runs no Python code */
+        PyList_SetItem(row, 1, f1);
     }
+    if (buf != stack)
+        PyMem_Free(buf);
     Py_DECREF(phi);
-    if (nn > w_max * w_max) { /* projection onto ||W_hat||_F <= w_max */
-        const double scale = w_max / sqrt(nn);
-        for (Py_ssize_t i = 0; i < n_rows; i++) {
-            PyObject *w = PyList_GET_ITEM(W, i);
-            PyObject *f0 = PyFloat_FromDouble(PyFloat_AS_DOUBLE(PyList_GET_ITEM(w, 0)) * scale);
-            PyObject *f1 = PyFloat_FromDouble(PyFloat_AS_DOUBLE(PyList_GET_ITEM(w, 1)) * scale);
-            if (!f0 || !f1) {
-                Py_XDECREF(f0);
-                Py_XDECREF(f1);
-                return NULL;
-            }
-            PyList_SetItem(w, 0, f0);
-            PyList_SetItem(w, 1, f1);
-        }
-    }
     Py_RETURN_NONE;
+fail:
+    if (buf != stack)
+        PyMem_Free(buf);
+    Py_DECREF(phi);
+    return NULL;
 }
 
 static PyMethodDef module_methods[] = {
