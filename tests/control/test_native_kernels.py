@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import random
 import types
 
 import numpy as np
@@ -39,7 +40,9 @@ except ImportError as exc:  # not built here (no compiler, or not set up)
     WHY_NOT = f"native kernels not built here ({exc}); `bash .ci/setup` builds them"
 
 needs_native = pytest.mark.skipif(NATIVE is None, reason=WHY_NOT or "built")
-PROPS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# Derandomized like the codec's property tests: the same examples in every run, no flaky CI.
+PROPS = settings(max_examples=150, deadline=None, derandomize=True, database=None,
+                 suppress_health_check=[HealthCheck.too_slow])
 
 
 def bits(values) -> list:
@@ -62,19 +65,38 @@ def test_ci_builds_the_native_kernels():
 
 HOSTILE = [0.0, -0.0, math.nan, -math.nan, math.inf, -math.inf, 1e308, -1e308, 5e-324, -2.2e-308,
            709.8, -745.2, 36.0, -20.0, 1.0, -1.0]
-hostile = st.one_of(st.floats(width=64), st.sampled_from(HOSTILE), st.floats(-3.0, 3.0))  # floats(): NaNs, infs too
-pair = st.tuples(hostile, hostile)
+ORDINARY = st.floats(-3.0, 3.0)  # where the last bit is all that can differ: rounding, the operations' order
+HOSTILE_ONE = st.one_of(st.floats(width=64), st.sampled_from(HOSTILE), ORDINARY)  # floats(): NaNs, infs too
+
+
+@st.composite
+def values(draw, n: int) -> list:
+    """n floats of one regime per example: all ordinary, ordinary with one hostile value
+    among them, or all hostile (with only hostile values nearly every result is NaN or inf,
+    and a changed rounding would not show)."""
+    regime = draw(st.sampled_from(("ordinary", "one", "hostile")))
+    v = draw(st.lists(HOSTILE_ONE if regime == "hostile" else ORDINARY, min_size=n, max_size=n))
+    if regime == "one":
+        v[draw(st.integers(0, n - 1))] = draw(HOSTILE_ONE)
+    return v
+
+
+def pairs(v: list) -> list:
+    return [list(v[i:i + 2]) for i in range(0, len(v), 2)]
 
 
 @st.composite
 def nets(draw):
-    """A random net (2 or 4 inputs, 1 to 3 layers up to 9 wide) with hostile weights, as (native, pure)."""
+    """A random net (2 or 4 inputs, 1 to 3 layers up to 9 wide, any activations), its weights
+    of one regime, as (native, pure)."""
     sizes = [draw(st.sampled_from((2, 4)))] + draw(st.lists(st.integers(1, 9), min_size=1, max_size=3))
     acts = tuple(draw(st.sampled_from(ACTIVATIONS)) for _ in sizes[1:])
-    flat = []
-    for n_in, n_out in zip(sizes[:-1], sizes[1:]):
-        flat.append(np.array(draw(st.lists(hostile, min_size=n_in * n_out, max_size=n_in * n_out))).reshape(n_out, n_in))
-        flat.append(np.array(draw(st.lists(hostile, min_size=n_out, max_size=n_out))))
+    shapes = [(n_out, n_in) for n_in, n_out in zip(sizes[:-1], sizes[1:])]
+    v = draw(values(sum(o * i + o for o, i in shapes)))
+    flat, k = [], 0
+    for o, i in shapes:
+        flat += [np.array(v[k:k + o * i]).reshape(o, i), np.array(v[k + o * i:k + o * i + o])]
+        k += o * i + o
     pure, nat = FeatureNet(sizes, acts, native=False), FeatureNet(sizes, acts, native=True)
     pure.set_weights(flat)
     nat.set_weights(flat)
@@ -86,17 +108,18 @@ def nets(draw):
 @given(nets(), st.data())
 def test_forward_is_the_pure_forward_bit_for_bit(pair_of_nets, data):
     nat, pure = pair_of_nets
-    x = data.draw(st.lists(hostile, min_size=pure.sizes[0], max_size=pure.sizes[0]))
+    x = data.draw(values(pure.sizes[0]))
     assert bits(nat.forward_fast(x)) == bits(pure.forward_pure(x)), (pure.sizes, pure.activations, x)
 
 
 @needs_native
 @PROPS
-@given(st.integers(0, 50), st.lists(pair, min_size=8, max_size=8), pair, pair, pair,
-       st.tuples(hostile.filter(lambda g: g != 0.0), hostile, hostile))
-def test_law_is_the_pure_law_bit_for_bit(seed, W, x, x_d, x_d_dot, gains):
+@given(st.integers(0, 50), values(16 + 6 + 3))
+def test_law_is_the_pure_law_bit_for_bit(seed, v):
     pure, nat = FeatureNet(seed=seed, native=False), FeatureNet(seed=seed, native=True)
-    W = [list(w) for w in W]
+    W, (x, x_d, x_d_dot), gains = pairs(v[:16]), pairs(v[16:22]), v[22:]
+    if gains[0] == 0.0:  # g_hat = 0: both raise (test_law_divides_by_zero_as_python_does)
+        gains[0] = 0.5
     want = law_pure(pure, W, x, x_d, x_d_dot, *gains)
     got = nat.cnet.law(W, x, x_d, x_d_dot, *gains)
     assert bits(got[0]) == bits(want[0])
@@ -115,9 +138,9 @@ def test_law_divides_by_zero_as_python_does():
 
 @needs_native
 @PROPS
-@given(st.lists(hostile, min_size=8, max_size=8), st.lists(pair, min_size=8, max_size=8), hostile, hostile,
-       st.one_of(hostile, st.sampled_from((0.5, 1.0, 10.0))))
-def test_outer_step_is_the_pure_step_bit_for_bit(phi, W, ke0, ke1, w_max):
+@given(values(8 + 16 + 2), st.one_of(HOSTILE_ONE, st.sampled_from((0.05, 0.5, 1.0, 10.0))))
+def test_outer_step_is_the_pure_step_bit_for_bit(v, w_max):
+    phi, W, (ke0, ke1) = v[:8], pairs(v[8:24]), v[24:]
     Wp = [list(w) for w in W]
     Wc = [list(w) for w in W]
     outer_step_pure(phi, Wp, ke0, ke1, w_max)
@@ -138,6 +161,30 @@ def test_outer_step_projects_onto_the_bound():
     assert math.isclose(math.sqrt(sum(a * a + b * b for a, b in Wc)), 1.0, rel_tol=1e-12)
 
 
+@needs_native
+def test_outer_step_on_uneven_and_integer_inputs_as_pure():
+    # zip(phi, W) stops at the shorter; the projection scales every row; ints count as their floats.
+    for phi, w_max in (([0.5, -0.25], 10.0), ([0.5, -0.25, 4.0, 3.0], 0.5), ([3.0] * 12, 1.0)):
+        W = [[1, -2], [0.5, 0.0], [3, 4], [0.0, 1e-3]]
+        Wp, Wc = [w[:] for w in W], [w[:] for w in W]
+        outer_step_pure(phi, Wp, 0.1, -0.3, w_max)
+        NATIVE.outer_step(phi, Wc, 0.1, -0.3, w_max)
+        assert [bits(w) for w in Wc] == [bits(w) for w in Wp] and [type(v) for w in Wc for v in w] == \
+            [type(v) for w in Wp for v in w], (phi, w_max, Wc, Wp)
+
+
+@needs_native
+def test_outer_step_refuses_a_bad_W_and_writes_nothing():
+    W = [[0.1, 0.2], (0.3, 0.4)]  # a tuple row cannot be written (the pure step raises too, on its write)
+    with pytest.raises(TypeError):
+        NATIVE.outer_step([1.0, 1.0], W, 0.1, 0.1, 10.0)
+    assert W == [[0.1, 0.2], (0.3, 0.4)]
+    with pytest.raises(TypeError):  # the same error from the pure step (which has written row 0 by then)
+        outer_step_pure([1.0, 1.0], [[0.1, 0.2], (0.3, 0.4)], 0.1, 0.1, 10.0)
+    with pytest.raises(TypeError):
+        FeatureNet(native=True).cnet.law("not a list", (0.1, 0.2), (0.0, 0.0), (0.0, 0.0), 1.0, 1.0, 1.0)
+
+
 def _controller(name: str, path: str, monkeypatch):
     from dnacd.training.build import build_controller
     monkeypatch.setattr(kernels, "_choice", kernels.Choice(NATIVE if path == "native" else None, "test"))
@@ -145,23 +192,37 @@ def _controller(name: str, path: str, monkeypatch):
     return build_controller(name, {"train_inner": False}, seed=1, authority=0.2)
 
 
+def _trajectory(rng: random.Random, n: int) -> list:
+    """n samples (t_us, x, x_dot, x_d, x_d_dot, u_total) near a flown attitude, with a hostile
+    value (NaN, inf, huge) now and then and the read-back total at and past the limits."""
+    t, out = 0, []
+    for _ in range(n):
+        t += rng.choice((2500, 2500, 2500, 4000, 60_000))  # 400 Hz, a late sample, a gap past max_dt_s
+        s = [rng.gauss(0.0, 0.3) for _ in range(10)]
+        if rng.random() < 0.05:
+            s[rng.randrange(10)] = rng.choice(HOSTILE)
+        if rng.random() < 0.2:
+            s[8 + rng.randrange(2)] = rng.choice((1.0, -1.0, 0.2, -0.2, 3.0))
+        out.append((t, s[0:2], s[2:4], s[4:6], s[6:8], s[8:10]))
+    return out
+
+
 @needs_native
 @pytest.mark.parametrize("name", ["dnac", "dnac_aw", "dnac2"])
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(st.lists(st.tuples(pair, pair, pair, pair, pair, st.integers(1_000, 30_000)), min_size=5, max_size=40))
-def test_controllers_step_bit_for_bit_on_both_paths(name, monkeypatch, steps):
+def test_controllers_step_bit_for_bit_on_both_paths(name, monkeypatch):
     # Whole controllers through update_pair: the outputs clamped at the authority bound,
     # non-finite samples refused by the contract, W_hat after every step.
-    nat, pure = _controller(name, "native", monkeypatch), _controller(name, "pure", monkeypatch)
-    assert nat.net.cnet is not None and pure.net.cnet is None
-    t = 0
-    for x, x_dot, x_d, x_d_dot, u_total, dt_us in steps:
-        t += dt_us
-        a = nat.update_pair(t, x, x_dot, x_d, x_d_dot, u_total)
-        b = pure.update_pair(t, x, x_dot, x_d, x_d_dot, u_total)
-        assert bits(a) == bits(b)
-        assert all(abs(v) <= 0.2 for v in a if not math.isnan(v))
-        assert [bits(w) for w in nat._W] == [bits(w) for w in pure._W]
+    rng = random.Random(name)
+    for _ in range(4):
+        nat, pure = _controller(name, "native", monkeypatch), _controller(name, "pure", monkeypatch)
+        assert nat.net.cnet is not None and pure.net.cnet is None
+        for t, x, x_dot, x_d, x_d_dot, u_total in _trajectory(rng, 300):
+            a = nat.update_pair(t, x, x_dot, x_d, x_d_dot, u_total)
+            b = pure.update_pair(t, x, x_dot, x_d, x_d_dot, u_total)
+            assert bits(a) == bits(b), (name, t)
+            assert all(abs(v) <= 0.2 for v in a if not math.isnan(v))
+            assert [bits(w) for w in nat._W] == [bits(w) for w in pure._W], (name, t)
+        assert any(any(v != 0.0 for v in w) for w in nat._W), "the outer layer never adapted"
 
 
 @pytest.fixture(scope="module")
