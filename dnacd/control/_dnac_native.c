@@ -85,8 +85,38 @@ static void Net_dealloc(NetObject *self) {
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
+/* One number as a double: a float's value directly (the per-step case), else float(v). */
+static inline double as_double(PyObject *v) {
+    return PyFloat_CheckExact(v) ? PyFloat_AS_DOUBLE(v) : PyFloat_AsDouble(v);
+}
+
 /* n doubles from a sequence of n numbers; -1 with an exception on error. */
 static int read_doubles(PyObject *seq, Py_ssize_t n, double *out, const char *what) {
+    if (PyList_CheckExact(seq) && PyList_GET_SIZE(seq) == n) { /* the per-step case: no Fast copy */
+        for (Py_ssize_t i = 0; i < n; i++) {
+            if (PyList_GET_SIZE(seq) != n) { /* a __float__ below may have resized it */
+                PyErr_Format(PyExc_RuntimeError, "%s changed size while it was read", what);
+                return -1;
+            }
+            PyObject *item = PyList_GET_ITEM(seq, i);
+            Py_INCREF(item); /* kept alive across a __float__ that may change the list */
+            double v = as_double(item);
+            Py_DECREF(item);
+            if (v == -1.0 && PyErr_Occurred())
+                return -1;
+            out[i] = v;
+        }
+        return 0;
+    }
+    if (PyTuple_CheckExact(seq) && PyTuple_GET_SIZE(seq) == n) {
+        for (Py_ssize_t i = 0; i < n; i++) {
+            double v = as_double(PyTuple_GET_ITEM(seq, i));
+            if (v == -1.0 && PyErr_Occurred())
+                return -1;
+            out[i] = v;
+        }
+        return 0;
+    }
     PyObject *fast = PySequence_Fast(seq, what);
     if (!fast)
         return -1;
