@@ -11,9 +11,11 @@
  * dnacd.control.kernels runs a start-up self-test against the Python code before
  * it lets the daemon use this module.
  *
- * Python >= 3.12 sums floats with compensation (Neumaier) in sum(), which the
- * Python forward pass uses there; these kernels add in plain order, so the
- * module says so (PLAIN_SUM) and the run-time choice keeps the pure path there.
+ * The forward pass's sum follows the Python it is built for: up to 3.11 the
+ * Python kernels add b + w_0 z_0 + w_1 z_1 + ... left to right; from 3.12 on
+ * they are sum(map(mul, w, z), b), and sum() of floats is Neumaier's compensated
+ * sum there, so this file does that sum (SUM says which; kernels.py checks it
+ * against the running Python).
  *
  * No I/O, no state beyond the network's weights: pure computation, like the
  * controllers it serves.
@@ -244,11 +246,28 @@ static double *net_run(NetObject *self, const double *x) {
         const int n_in = L->n_in;
         for (int r = 0; r < L->n_out; r++) {
             const double *w = L->w + (size_t)r * n_in;
+#if PY_VERSION_HEX >= 0x030C0000
+            /* sum(map(mul, w, z), b): Neumaier's sum as CPython's sum() of floats does it,
+             * hi the running sum, lo the lost low-order bits, added at the end only when
+             * non-zero and finite (an infinite or NaN compensation is dropped). */
+            double hi = L->b[r], lo = 0.0;
+            for (int j = 0; j < n_in; j++) {
+                const double x = w[j] * z[j];
+                const double t = hi + x;
+                if (fabs(hi) >= fabs(x))
+                    lo += (hi - t) + x;
+                else
+                    lo += (x - t) + hi;
+                hi = t;
+            }
+            const double acc = (lo != 0.0 && isfinite(lo)) ? hi + lo : hi;
+#else
             /* b + w_0 z_0 + w_1 z_1 + ...: left to right, w on the left of each product
              * (the Python kernels' order; with NaNs the operand order picks the NaN kept). */
             double acc = L->b[r];
             for (int j = 0; j < n_in; j++)
                 acc = acc + w[j] * z[j];
+#endif
             out[r] = activate(L->act, acc);
         }
         z = out;
@@ -506,8 +525,9 @@ PyMODINIT_FUNC PyInit__dnac_native(void) {
         Py_DECREF(m);
         return NULL;
     }
-    /* 1 where Python's sum() of floats is plain left-to-right addition (before 3.12). */
-    if (PyModule_AddIntConstant(m, "PLAIN_SUM", PY_VERSION_HEX < 0x030C0000) < 0 ||
+    /* How the forward pass sums: "plain" (the Python kernels up to 3.11) or "neumaier"
+     * (sum() of floats from 3.12 on); fixed by the Python this file is compiled for. */
+    if (PyModule_AddStringConstant(m, "SUM", PY_VERSION_HEX >= 0x030C0000 ? "neumaier" : "plain") < 0 ||
         PyModule_AddStringConstant(m, "ACTIVATIONS", "tanh,logsigmoid,sigmoid,relu,linear") < 0) {
         Py_DECREF(m);
         return NULL;

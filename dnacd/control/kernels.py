@@ -8,8 +8,9 @@ The C path runs only when
 
 - the module imports (it was built for this Python and platform),
 - the pure path is not forced (``DNACD_PURE_PYTHON=1`` in the environment),
-- this Python's ``sum()`` of floats is plain addition (before 3.12; from 3.12
-  on it is compensated and the Python forward pass follows it there), and
+- it sums the forward pass as this Python's pure path does (``SUM``: plain
+  left-to-right addition up to 3.11; from 3.12 on the pure path uses ``sum()``,
+  which is Neumaier's compensated sum there, and so does a module built for it), and
 - its start-up self-test gives the Python code's outputs bit for bit on fixed
   inputs, NaN, infinities, huge values and the projection's bound among them
   (a NaN matches any NaN: see _bits).
@@ -24,6 +25,7 @@ from __future__ import annotations
 import logging
 import os
 import struct
+import sys
 from dataclasses import dataclass
 
 __all__ = ["ENV_PURE", "Choice", "choice", "load", "native", "self_test", "status"]
@@ -116,8 +118,10 @@ def _choose() -> Choice:
         mod = load()
     except ImportError as exc:
         return Choice(None, f"native module not available ({exc})")
-    if not getattr(mod, "PLAIN_SUM", 0):
-        return Choice(None, "this Python's sum() of floats is compensated (3.12+); the native kernels add in plain order")
+    want = "plain" if sys.version_info < (3, 12) else "neumaier"
+    if getattr(mod, "SUM", None) != want:
+        return Choice(None, f"the native kernels' sum is {getattr(mod, 'SUM', None)!r}, this Python's pure path's "
+                            f"{want!r} (a module built for another Python)")
     try:
         problem = self_test(mod)
     except Exception as exc:  # a kernel that raises where Python does not is a failed self-test too

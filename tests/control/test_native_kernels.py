@@ -8,8 +8,8 @@ reference, bit for bit (a NaN for a NaN), and the run-time choice between them
   through update_pair (outputs clamped at the authority bound, W_hat after);
 - the golden fixture on the pure path (tests/control/test_golden_outputs.py runs
   it on the path the run-time choice takes, the C one where it is built);
-- the fallback: module absent, self-test failed, pure path forced, compensated
-  sum(); the reason logged once.
+- the fallback: module absent, self-test failed, pure path forced, a module
+  that sums otherwise than this Python; the reason logged once.
 
 The comparisons skip, with the reason, only where the module could not be
 built; in CI (CI=true, where .ci/setup builds it) a missing module fails.
@@ -21,6 +21,7 @@ import logging
 import math
 import os
 import random
+import sys
 import types
 
 import numpy as np
@@ -268,6 +269,9 @@ def _fresh(monkeypatch, module=None, absent=False, env=None):
     return kernels.choice()
 
 
+_SUM = "plain" if sys.version_info < (3, 12) else "neumaier"  # how this Python's pure forward pass sums
+
+
 class _OffByOneUlpNet:
     """A C Net stand-in whose forward pass is off by one ulp in its first feature."""
 
@@ -294,7 +298,7 @@ def test_fallback_when_the_module_is_absent(monkeypatch, caplog):
 
 
 def test_fallback_when_the_self_test_fails(monkeypatch):
-    fake = types.SimpleNamespace(PLAIN_SUM=1, Net=_OffByOneUlpNet, outer_step=outer_step_pure)
+    fake = types.SimpleNamespace(SUM=_SUM, Net=_OffByOneUlpNet, outer_step=outer_step_pure)
     c = _fresh(monkeypatch, module=fake)
     assert c.path == "pure" and c.reason.startswith("native self-test failed: forward of net 0")
 
@@ -302,14 +306,20 @@ def test_fallback_when_the_self_test_fails(monkeypatch):
 def test_fallback_when_the_self_test_raises(monkeypatch):
     def broken(spec):
         raise RuntimeError("no")
-    c = _fresh(monkeypatch, module=types.SimpleNamespace(PLAIN_SUM=1, Net=broken))
+    c = _fresh(monkeypatch, module=types.SimpleNamespace(SUM=_SUM, Net=broken))
     assert c.path == "pure" and c.reason == "native self-test failed: RuntimeError: no"
 
 
-def test_fallback_where_sum_is_compensated(monkeypatch):
-    fake = types.SimpleNamespace(PLAIN_SUM=0, Net=_OffByOneUlpNet, outer_step=outer_step_pure)
+def test_fallback_where_the_module_sums_otherwise_than_this_python(monkeypatch):
+    other = "neumaier" if _SUM == "plain" else "plain"
+    fake = types.SimpleNamespace(SUM=other, Net=_OffByOneUlpNet, outer_step=outer_step_pure)
     c = _fresh(monkeypatch, module=fake)
-    assert c.path == "pure" and "compensated" in c.reason
+    assert c.path == "pure" and f"sum is {other!r}" in c.reason and f"pure path's {_SUM!r}" in c.reason
+
+
+@needs_native
+def test_the_module_sums_as_this_python():
+    assert NATIVE.SUM == _SUM
 
 
 def test_pure_path_forced_by_the_environment(monkeypatch, caplog):
@@ -328,7 +338,7 @@ def test_native_path_taken_when_built_and_self_tested(monkeypatch):
 
 
 def test_the_self_test_catches_one_ulp():
-    fake = types.SimpleNamespace(PLAIN_SUM=1, Net=_OffByOneUlpNet, outer_step=outer_step_pure)
+    fake = types.SimpleNamespace(SUM=_SUM, Net=_OffByOneUlpNet, outer_step=outer_step_pure)
     assert kernels.self_test(fake) is not None
 
 
