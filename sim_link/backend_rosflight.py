@@ -371,15 +371,15 @@ class RosflightLink:
             self.transport.send_batch(out)
             self.c["tx_frames"] += len(out)
 
-    def _sensors(self, jig: bool, level: bool = False) -> Step:
-        """The IMU sample of this step; ``level``: as if the jig held the vehicle
-        level at its yaw (the accelerometer calibration of a tilted start)."""
+    def _sensors(self, jig: bool, q_shown=None) -> Step:
+        """The IMU sample of this step; ``q_shown``: the attitude the jig shows the
+        IMU instead of the vehicle's (a tilted start's level calibration)."""
         sim = self.sim
         ph = sim.phys
         g = sim.vp.gravity_mps2
         acc = (0.0, 0.0, 0.0) if jig else ph.last_acc_ned
         gyro = sim.sensed_gyro if not jig else tuple(sim.gyro_noise)
-        q = euler_to_quat(0.0, 0.0, ph.euler()[2]) if level else ph.quat
+        q = ph.quat if q_shown is None else q_shown
         v, i = sensors.battery(sum(ph.motor_thrust_n))
         return Step(
             time_us=self.fcu_us, accel=sensors.specific_force_body(q, acc, g), gyro=gyro,
@@ -387,8 +387,8 @@ class RosflightLink:
             battery_voltage=v, battery_current=i, rc=tuple(self.faults.rc(self.t_s, list(self.rc))),
             flags=RC_VALID | BARO_VALID | MAG_VALID | BATTERY_VALID)
 
-    def _step(self, jig: bool = False, level: bool = False):
-        self.reply = self.sil.sim.step(self._sensors(jig, level))
+    def _step(self, jig: bool = False, q_shown=None):
+        self.reply = self.sil.sim.step(self._sensors(jig, q_shown))
         self._pump_fw()
         return self.reply
 
@@ -459,12 +459,13 @@ class RosflightLink:
         # A tilted start (the step test's upset): the accelerometer calibration
         # takes whatever it sees as level, so the jig holds the vehicle level for
         # it, then at its initial pose until the estimator has converged there.
-        roll0, pitch0, _ = self.sim.phys.euler()
+        roll0, pitch0, yaw0 = self.sim.phys.euler()
         tilted = abs(roll0) > 1e-9 or abs(pitch0) > 1e-9
+        level = euler_to_quat(0.0, 0.0, yaw0)  # the pose shown to the calibration
         # 1000 samples of calibration; FILT_INIT_T (3 s) of estimator start-up.
         while n < 1400 or (self.reply.error_codes & ~0x00):
             self.fcu_epoch_us += IMU_US
-            self._step(jig=True, level=tilted and n < JIG_CALIBRATION_STEPS)
+            self._step(jig=True, q_shown=level if tilted and n < JIG_CALIBRATION_STEPS else None)
             n += 1
             self._release_tx()
             if n > 4000:

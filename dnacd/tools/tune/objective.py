@@ -203,8 +203,8 @@ def judge(flights: list[Flight], *, overshoot_max: float = OVERSHOOT_MAX,
     flight lost the vehicle or would have crashed). Infeasible, with a reason
     each, when: a flight failed, lost the vehicle or would have crashed; any
     flight had a cut (the daemon's watchdog, or the firmware's oscillation
-    guard on the rosflight backend: runner.flight_cuts); any tracking or step flight's saturation_pct >
-    saturation_max_pct; the step test's overshoot > overshoot_max; the
+    guard on the rosflight backend: runner.flight_cuts); any tracking or step
+    flight's saturation_pct > saturation_max_pct; the step test's overshoot > overshoot_max; the
     delay-margin flight's attitude L2 > margin_error_ratio x the nominal L2 of
     its seed.
     """
