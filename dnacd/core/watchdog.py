@@ -8,7 +8,9 @@ the time, and sends whatever it decides. Two clocks, each where it belongs:
   and tracking-error durations, the hold time and the ramp. So lockstep runs
   are deterministic and a slow companion cannot stretch them.
 - a monotonic clock now_s [s] for staleness when no data arrives at all
-  (ATTITUDE stale, heartbeat lost): then the FCU clock stops too.
+  (ATTITUDE stale, heartbeat lost): then the FCU clock stops too. ATTITUDE
+  staleness is also judged on the FCU clock, between two samples: a hole in
+  the stream is caught even when the loop wakes only after the next sample.
 
 States: ``cut`` (authority 0), ``ramping`` (0 -> 1 over ramp_s), ``engaged``
 (authority 1). Any active cause in ramping/engaged cuts at once. From cut,
@@ -51,7 +53,7 @@ REASONS = (
     "saturation",        # offset at the authority limit longer than saturation_s
     "tracking_error",    # |x - x_d| above tracking_error_deg longer than tracking_error_s
     "heartbeat_lost",    # no autopilot HEARTBEAT for heartbeat_timeout_s (monotonic)
-    "attitude_stale",    # no ATTITUDE for attitude_timeout_ms (monotonic)
+    "attitude_stale",    # no ATTITUDE for attitude_timeout_ms (monotonic, or between two samples' FCU times)
     "target_stale",      # newest ATTITUDE_TARGET older than target_timeout_ms (FCU)
     "torque_stale",      # newest ACTUATOR_CONTROL_TARGET older than torque_timeout_ms (FCU)
 )
@@ -90,7 +92,8 @@ class WatchdogParams(Params):
     SECTION = "watchdog"
 
     attitude_timeout_ms: float = param(50.0, unit="ms", range=(1.0, 10000.0),
-                                       doc="Cut when no ATTITUDE has arrived for this long (monotonic clock).")
+                                       doc="Cut when no ATTITUDE has arrived for this long (monotonic clock), "
+                                           "or when a sample comes this long after the one before (FCU clock).")
     target_timeout_ms: float = param(50.0, unit="ms", range=(1.0, 10000.0),
                                      doc="Cut when the newest ATTITUDE_TARGET is this much older than the "
                                          "newest ATTITUDE (FCU clock).")
@@ -301,6 +304,8 @@ class Watchdog:
         self._flag = {r: False for r in REASONS}
         self.active: set[str] = set()
         self._att_mono: float | None = None
+        self._att_timeout_us = p.attitude_timeout_ms * 1e3
+        self._att_gap = False  # the newest ATTITUDE came attitude_timeout_ms of FCU time after the one before
         self._hb_mono: float | None = None
         self._armed = False
         self._t_us: int | None = None
@@ -339,8 +344,14 @@ class Watchdog:
     # -- observations ----------------------------------------------------------
     def attitude(self, now_s: float, t_us: int) -> None:
         """A valid ATTITUDE at FCU time t_us [us], received at now_s [monotonic s].
-        Clears the one-shot causes (reboot, bad input, controller fault)."""
+        Clears the one-shot causes (reboot, bad input, controller fault).
+        A sample more than attitude_timeout_ms of FCU time after the one
+        before makes ``attitude_stale`` active until the next sample: samples
+        were lost that long (the vehicle's offset hold may have run out), so
+        the offsets resume through hold and ramp, not with a step."""
         self._att_mono = now_s
+        prev = self._t_us
+        self._att_gap = prev is not None and t_us - prev > self._att_timeout_us
         self._t_us = t_us
         f = self._flag
         f["fcu_reboot"] = f["bad_input"] = f["controller_fault"] = False
@@ -546,7 +557,8 @@ class Watchdog:
         """
         p = self.p
         f = self._flag
-        f["attitude_stale"] = self._att_mono is None or now_s - self._att_mono > self._att_timeout_s
+        f["attitude_stale"] = (self._att_mono is None or now_s - self._att_mono > self._att_timeout_s
+                               or self._att_gap)
         f["heartbeat_lost"] = self._hb_mono is None or now_s - self._hb_mono > p.heartbeat_timeout_s
         f["disarmed"] = not self._armed and not f["heartbeat_lost"]
         t = self._t_us

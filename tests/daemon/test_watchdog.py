@@ -87,6 +87,29 @@ def recovers(f, **kw):
     assert f.wd.state == ENGAGED
 
 
+def test_attitude_stale_on_the_fcu_clock_between_two_samples():
+    """Samples lost for more than attitude_timeout_ms of FCU time cut at the
+    sample after the hole, even though it arrived promptly (monotonic fresh):
+    the vehicle's offset hold may have run out, so the offsets come back
+    through hold and ramp. A hole of exactly the timeout, or the FCU clock
+    going backwards (a reboot's own rule), is no such cut."""
+    f = Feed()
+    f.engage()
+    f.t_us += 50_000 - DT_US  # the next sample comes exactly 50 ms of FCU time after the last
+    f.step()
+    assert f.wd.state == ENGAGED and not f.edges
+    f.t_us += 50_001 - DT_US
+    f.step()
+    assert f.edges == ["attitude_stale"] and f.wd.state == CUT and f.wd.authority == 0.0
+    f.step()  # the next sample clears it: the hold starts
+    assert "attitude_stale" not in f.wd.active and f.wd.state == CUT
+    recovers(f)
+    assert f.wd.cuts == {"attitude_stale": 1}
+    f.t_us -= 10_000_000
+    f.step()
+    assert "attitude_stale" not in f.wd.active
+
+
 def test_attitude_stale_uses_monotonic_clock():
     f = Feed()
     f.engage()

@@ -166,7 +166,7 @@ def common(res, *, recovered_after: float | None = None, sent_at_limit: bool = T
         assert saturates(res.rows, LIMIT), "the controller never reached the limit (vacuous limit check)"
     # (in the order the daemon sent them: a delayed or reordered frame is relayed late)
     rows = sorted(res.rows, key=lambda r: r["time_usec"])
-    assert check_ramps(rows, LIMIT, RAMP_S, period_us=PERIOD_US) >= 1
+    assert check_ramps(rows, LIMIT, RAMP_S, period_us=PERIOD_US, hold_us=OFFSET_TIMEOUT_US) >= 1
     assert res.status["link"]["dialect"] == "rosflight", res.status["link"]
     if recovered_after is not None:
         d = res.truth

@@ -30,10 +30,13 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from sim_link.autopilot import AutopilotParams
 from tests.daemon.dproc import DaemonProc, base_config, read_rx, write_config
 from tests.helpers.simproc import SimProc
 
 PERIOD_US = 4000          # sim_link control period at 250 Hz [us]
+# sim_link's offset_timeout_s default: the vehicle holds the last offset this long [us, FCU]
+VEHICLE_HOLD_US = round(AutopilotParams.offset_timeout_s * 1e6)
 LIMIT = 0.02              # authority limit of the matrix [normalized torque]
 HOLD_S = 0.3              # watchdog hold [s, FCU]
 RAMP_S = 0.5              # watchdog ramp [s, FCU]
@@ -206,12 +209,16 @@ def check_cut_reached(rows, cut: dict, period_us: int = PERIOD_US) -> int:
 
 
 def check_ramps(rows, limit: float = LIMIT, ramp_s: float = RAMP_S, slack_periods: int = 5,
-                period_us: int = PERIOD_US, min_gap_us: int = 50_000) -> int:
+                period_us: int = PERIOD_US, hold_us: int = VEHICLE_HOLD_US) -> int:
     """Whenever offsets resume (the first offset ever, after a zero offset,
-    or after silence of at least min_gap_us of FCU time), the following
+    or after silence longer than hold_us of FCU time), the following
     ramp_s of offsets stay under ``limit * (t - t0 + slack) / ramp_s``:
     they grow from zero, never step. The slack (slack_periods control
     periods) covers ATTITUDE samples lost before the first sent offset.
+    hold_us: how long the vehicle keeps applying the last offset (sim_link's
+    offset_timeout_s, ROSflight's OFFSET_TIMEOUT): a shorter silence is no
+    resume on the vehicle, which held the offset through it (a row losing
+    30 % of its frames has such silences by chance).
     Returns the number of ramps checked."""
     slack_us = slack_periods * period_us
     ramp_us = ramp_s * 1e6
@@ -225,7 +232,7 @@ def check_ramps(rows, limit: float = LIMIT, ramp_s: float = RAMP_S, slack_period
             resumed, t0 = True, None
             prev_t = t
             continue
-        if prev_t is not None and (t < prev_t or t - prev_t >= min_gap_us):
+        if prev_t is not None and (t < prev_t or t - prev_t > hold_us):
             resumed, t0 = True, None  # silence or an FCU clock restart
         prev_t = t
         if resumed:
