@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -60,6 +61,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     q.add_argument("--ticks", type=int, default=10000, metavar="N", help="ticks fed (default 10000)")
     q.add_argument("--controller", default="dnac", metavar="NAME", help="controller (default dnac)")
     q.set_defaults(bench_func=cmd_hotpath)
+
+    q = sub.add_parser("split", help="live CPU per answer of echo and dnacd, inside and around the receive "
+                                     "callback (thread clocks; with --callgrind, instructions)")
+    q.add_argument("--rate", type=float, default=400.0, metavar="HZ", help="tick rate (default 400)")
+    q.add_argument("--duration", type=float, default=10.0, metavar="S", help="measured window (default 10)")
+    q.add_argument("--controllers", default="none,dnac", metavar="LIST",
+                   help="daemon controllers, comma-separated (default none,dnac)")
+    q.add_argument("--rounds", type=int, default=2, metavar="N",
+                   help="rounds, each echo then every controller (default 2)")
+    q.add_argument("--segments", action="store_true",
+                   help="also split the daemon's callback: decode, core per sample type, send, end_step")
+    q.add_argument("--callgrind", metavar="HZ,HZ", default=None,
+                   help="instead: each companion under callgrind at these two rates, instructions per answer "
+                        "and per second (minutes per run)")
+    q.add_argument("--json", metavar="FILE", help="also write the figures as JSON here")
+    q.add_argument("--keep", metavar="DIR", help="keep the run directories here")
+    q.set_defaults(bench_func=cmd_split)
 
     q = sub.add_parser("step", help="each controller's step time alone (dnacd.tools.bench.controller_step)")
     q.add_argument("--steps", type=int, default=20000, metavar="N", help="steps per controller (default 20000)")
@@ -469,6 +487,88 @@ def cmd_hotpath(args) -> int:
     from dnacd.tools.bench.hotpath import main as hotpath_main
 
     return hotpath_main(args)
+
+
+def cmd_split(args) -> int:
+    from dnacd.control import CONTROLLER_NAMES
+
+    ctls = [c for c in args.controllers.split(",") if c]
+    bad = [c for c in ctls if c not in CONTROLLER_NAMES]
+    if bad or not ctls:
+        raise ValueError(f"--controllers {args.controllers!r}: each must be one of {', '.join(CONTROLLER_NAMES)}")
+    if not (args.rate > 0 and args.duration > 0 and args.rounds >= 1):
+        raise ValueError("--rate and --duration must be > 0 and --rounds >= 1")
+    rates = None
+    if args.callgrind is not None:
+        try:
+            rates = [float(r) for r in args.callgrind.split(",")]
+        except ValueError:
+            rates = []
+        if len(rates) != 2 or rates[0] == rates[1] or min(rates) <= 0:
+            raise ValueError(f"--callgrind {args.callgrind!r}: two different rates [Hz], e.g. 25,50")
+        if shutil.which("valgrind") is None or shutil.which("callgrind_control") is None:
+            raise ValueError("--callgrind needs valgrind and callgrind_control on PATH (apt-get install valgrind)")
+    from dnacd.extras import require
+
+    require("ground", "dnacd bench split (CPU readings)", ("psutil",))
+    from dnacd.tools.bench.latency import BenchError
+    from dnacd.tools.bench.split import fit_two_rates, run_callgrind, run_split
+
+    machine = _machine()
+    targets = [("echo", None)] + [("dnacd", c) for c in ctls]
+    runs, fits = [], []
+    with _Workdir(args.keep) as wd:
+        if rates is not None:
+            for t, c in targets:
+                pair = []
+                for r in rates:
+                    print(f"dnacd bench split: {t} {c or ''} under callgrind at {r:g} Hz for {args.duration:g} s ...",
+                          file=sys.stderr, flush=True)
+                    try:
+                        pair.append(run_callgrind(t, r, args.duration, wd, controller=c or "dnac"))
+                    except (BenchError, subprocess.SubprocessError) as e:
+                        print(f"dnacd bench split: {e}", file=sys.stderr)
+                runs += pair
+                if len(pair) == 2:
+                    fits.append(dict(companion=pair[0]["companion"].rsplit("-cg", 1)[0], **fit_two_rates(*pair)))
+            print(f"dnacd bench split --callgrind: {rates[0]:g} and {rates[1]:g} Hz, {args.duration:g} s windows, "
+                  f"{machine['cpus']} CPUs")
+            print(f"{'companion':<16} {'instructions/answer [k]':>24} {'instructions/s [M]':>19}")
+            for f in fits:
+                print(f"{f['companion']:<16} {f['per_answer_k']:>24} {f['per_second_M']:>19}")
+        else:
+            for rnd in range(args.rounds):
+                for t, c in targets:
+                    print(f"dnacd bench split: round {rnd + 1}, {t} {c or ''} at {args.rate:g} Hz for "
+                          f"{args.duration:g} s ...", file=sys.stderr, flush=True)
+                    try:
+                        r = run_split(t, args.rate, args.duration, wd / f"r{rnd + 1}", controller=c or "dnac",
+                                      segments=args.segments)
+                    except BenchError as e:
+                        print(f"dnacd bench split: {e}", file=sys.stderr)
+                        continue
+                    runs.append(dict(round=rnd + 1, **r))
+            print(f"dnacd bench split: {args.rate:g} Hz, {args.duration:g} s windows, {machine['cpus']} CPUs, "
+                  f"load {machine['loadavg_1_5_15']}; us of CPU per answered sample")
+            print(f"{'round':>5} {'companion':<12} {'process':>8} {'main thread':>12} {'in callback':>12} "
+                  f"{'around it':>10} {'callbacks/answer':>17}")
+            for r in runs:
+                print(f"{r['round']:>5} {r['companion']:<12} {r['process_cpu_us_per_answer']:>8} "
+                      f"{r['thread_cpu_us_per_answer']:>12} {r['callback_us_per_answer']:>12} "
+                      f"{r['outside_us_per_answer']:>10} {r['callbacks_per_answer']:>17}")
+                if r.get("segments_us_per_answer"):
+                    print("      segments: " + ", ".join(f"{k} {v}" for k, v in r["segments_us_per_answer"].items()))
+            echo = {r["round"]: r for r in runs if r["companion"] == "echo"}
+            for r in runs:
+                e = echo.get(r["round"])
+                if r["companion"] != "echo" and e:
+                    print(f"round {r['round']} {r['companion']} vs echo: process x"
+                          f"{r['process_cpu_us_per_answer'] / e['process_cpu_us_per_answer']:.2f}, in callback x"
+                          f"{r['callback_us_per_answer'] / e['callback_us_per_answer']:.2f}, around it x"
+                          f"{r['outside_us_per_answer'] / e['outside_us_per_answer']:.2f}")
+    _write_json(args.json, {"command": "split", "machine": machine, "runs": runs, "fits": fits})
+    expected = len(targets) * (2 if rates is not None else args.rounds)
+    return 0 if len(runs) == expected else 1
 
 
 def cmd_step(args) -> int:
