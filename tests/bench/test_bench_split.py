@@ -44,8 +44,14 @@ def test_split_smoke_fields(tmp_path):
         assert r["process_cpu_us_per_answer"] > 0 and r["callbacks_per_answer"] >= 1.0, r
     seg = runs["dnacd-none"]["segments_us_per_answer"]
     assert {"decode", "core:Attitude", "core:AttitudeTarget", "core:Torque", "send", "end_step"} <= set(seg), seg
-    # the segments are parts of the callback
-    assert sum(seg.values()) < runs["dnacd-none"]["callback_us_per_answer"], runs["dnacd-none"]
+    assert {"decode > codec", "core:Attitude > state", "core:Attitude > controller",
+            "core:Attitude > watchdog.output"} <= set(seg), seg
+    # the top-level segments are parts of the callback, each nested one a part of its parent
+    top = {k: v for k, v in seg.items() if " > " not in k and not k.startswith("watchdog.")}
+    assert sum(top.values()) < runs["dnacd-none"]["callback_us_per_answer"], runs["dnacd-none"]
+    for k, v in seg.items():
+        if " > " in k:
+            assert v <= seg[k.split(" > ")[0]], (k, seg)
     assert "vs echo: process x" in p.stdout, p.stdout
 
 

@@ -83,17 +83,29 @@ def _child(kind: str, argv: list[str]) -> int:
     c = _Counts()
     out = os.environ[ENV_OUT]
     if kind == "daemon":
+        from dnacd.control.base import ControllerBase
         from dnacd.core.core import DaemonCore
-        from dnacd.link import messages, rosflight, transport_udp
+        from dnacd.core.state import VehicleState
+        from dnacd.core.watchdog import Watchdog
+        from dnacd.link import codec, messages, rosflight, transport_udp
         from dnacd.service.pipeline import Pipeline
 
         c.wrap(transport_udp.UdpTransport, "_on_readable", "callback")
         if os.environ.get(ENV_SEGMENTS) == "1":
+            # The callback's parts (together less than it) ...
             c.wrap(messages.CommonMessages, "decode")
             c.wrap(rosflight.RosflightMessages, "decode")
             c.wrap(DaemonCore, "on_sample", "core", by_type=True)
             c.wrap(Pipeline, "send_commands", "send")
             c.wrap(DaemonCore, "end_step")
+            # ... and parts of those, "PARENT > part", also counted in their parent.
+            c.wrap(codec.Codec, "decode", "decode > codec")
+            c.wrap(VehicleState, "on_attitude", "core:Attitude > state")
+            c.wrap(ControllerBase, "update_pair", "core:Attitude > controller")
+            for rule in ("attitude", "tracking", "output"):
+                c.wrap(Watchdog, rule, f"core:Attitude > watchdog.{rule}")
+            # (evaluate also runs from the core's timers, outside the callback)
+            c.wrap(Watchdog, "evaluate", "watchdog.evaluate, steps and timers")
     else:
         from asyncio import selector_events
 
