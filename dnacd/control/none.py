@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from dnacd.control.base import ControllerBase
 
 
@@ -12,5 +10,6 @@ class NoneController(ControllerBase):
 
     name = "none"
 
-    def _step(self, dt_s, adapt, x, x_dot, x_d, x_d_dot, u_total) -> np.ndarray:
-        return np.zeros(2)
+    def _step(self, dt_s, adapt, x, x_dot, x_d, x_d_dot, u_total) -> tuple[float, float]:
+        # A pair of floats, as the shell reads it: a numpy array here cost an allocation per step.
+        return 0.0, 0.0
