@@ -40,9 +40,12 @@ from __future__ import annotations
 
 import asyncio
 import csv
+import ctypes
 import dataclasses
 import heapq
 import math
+import os
+import signal
 import socket
 import struct
 import subprocess
@@ -103,8 +106,35 @@ class BackendError(RuntimeError):
     """The firmware is missing or did not come up."""
 
 
+def _die_with_parent():
+    """A preexec_fn for the SIL: the kernel sends it SIGKILL when sim_link dies.
+
+    Why: rosflight_sil waits on its sim port forever; a sim_link killed hard
+    (SIGKILL, an OOM kill, a timed-out test) otherwise leaves it running,
+    orphaned. Linux only (PR_SET_PDEATHSIG); elsewhere None (no such rule).
+    The libc call is looked up here, before the fork: the child only calls it."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    parent = os.getpid()
+
+    def arm() -> None:
+        prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+        if os.getppid() != parent:  # sim_link died before the rule was set
+            os._exit(1)
+
+    return arm
+
+
+_PR_SET_PDEATHSIG = 1
+
+
 class SilProcess:
-    """rosflight_sil with presets; ports from its start-up lines."""
+    """rosflight_sil with presets; ports from its start-up lines. The SIL dies
+    with the process that started it (:func:`_die_with_parent`)."""
 
     def __init__(self, params: dict, binary=None, log=None) -> None:
         binary = binary or locate.sil_binary()
@@ -113,7 +143,8 @@ class SilProcess:
         args = [str(binary), "--mavlink-udp", "0", "--sim-port", "0"]
         for k, v in params.items():
             args += ["--param", f"{k}={v}"]
-        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                                     preexec_fn=_die_with_parent())
         self.ports: dict[str, int] = {}
         ready = False
         deadline = time.monotonic() + 10.0

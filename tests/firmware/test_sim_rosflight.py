@@ -197,3 +197,32 @@ def test_a_tilted_start_is_calibrated_level_and_released_at_its_pose(built, tmp_
     assert abs(d["roll"][-1]) < 0.03 and abs(d["roll_est"][-1] - d["roll"][-1]) < 0.01
     # it waits in the jig for the estimate: released well after a level start's ~3.55 s
     assert s["fcu_epoch_us"] / 1e6 > 3.55 + 1.0
+
+
+def test_the_sil_dies_with_a_killed_sim_link(built):
+    """sim_link killed hard (SIGKILL: no stop(), no cleanup) takes its
+    rosflight_sil with it: the kernel's parent-death signal, set before the
+    SIL's exec. Before, the SIL stayed orphaned, waiting on its sim port
+    forever (CI runs left them behind)."""
+    import signal
+    import time
+
+    import psutil
+
+    from tests.helpers.simproc import SimProc
+
+    sim = SimProc("hover", autopilot="rosflight", ready_timeout=60.0)
+    try:
+        kids = [p for p in psutil.Process(sim.proc.pid).children() if "rosflight_sil" in " ".join(p.cmdline())]
+        assert len(kids) == 1, [p.cmdline() for p in psutil.Process(sim.proc.pid).children()]
+        sil = kids[0]
+        assert sil.is_running()
+        sim.proc.send_signal(signal.SIGKILL)
+        sim.proc.wait(10)
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end and sil.is_running() and sil.status() != psutil.STATUS_ZOMBIE:
+            time.sleep(0.05)
+        assert not sil.is_running() or sil.status() == psutil.STATUS_ZOMBIE, "rosflight_sil outlived sim_link"
+    finally:
+        if sim.proc.poll() is None:
+            sim.proc.kill()
