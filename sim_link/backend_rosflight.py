@@ -106,6 +106,9 @@ class BackendError(RuntimeError):
     """The firmware is missing or did not come up."""
 
 
+_PR_SET_PDEATHSIG = 1  # prctl(2)'s option number (linux/prctl.h)
+
+
 def _die_with_parent():
     """A preexec_fn for the SIL: the kernel sends it SIGKILL when sim_link dies.
 
@@ -127,9 +130,6 @@ def _die_with_parent():
             os._exit(1)
 
     return arm
-
-
-_PR_SET_PDEATHSIG = 1
 
 
 class SilProcess:

@@ -530,7 +530,7 @@ def cmd_split(args) -> int:
                         print(f"dnacd bench split: {e}", file=sys.stderr)
                 runs += pair
                 if len(pair) == 2:
-                    fits.append(dict(companion=pair[0]["companion"].rsplit("-cg", 1)[0], **fit_two_rates(*pair)))
+                    fits.append(dict(companion=pair[0]["companion"], **fit_two_rates(*pair)))
             print(f"dnacd bench split --callgrind: {rates[0]:g} and {rates[1]:g} Hz, {args.duration:g} s windows, "
                   f"{machine['cpus']} CPUs")
             print(f"{'companion':<16} {'instructions/answer [k]':>24} {'instructions/s [M]':>19}")

@@ -153,20 +153,19 @@ def _answered(wd: Path) -> int:
     return int((np.load(wd / "vehicle.npz")["latency_ns"] >= 0).sum())
 
 
-def _stop(proc) -> None:
-    from dnacd.tools.bench.latency import _stop as stop
-
-    stop(proc)
+def _tag(target: str, controller: str) -> str:
+    """The companion's name in the figures (and its run directory's)."""
+    return target if target == "echo" else f"dnacd-{controller}"
 
 
 def run_split(target: str, rate_hz: float, duration_s: float, workdir: Path, *, controller: str = "dnac",
               segments: bool = False, warmup_s: float = 2.0) -> dict:
     """One live run: the companion's thread CPU per answer, inside and around its receive callback."""
-    from dnacd.tools.bench.latency import BenchError, cpu_snapshot
+    from dnacd.tools.bench.latency import BenchError, _stop, cpu_snapshot
     from dnacd.tools.bench.vehicle import default_fcu_step_ms
 
     k = default_fcu_step_ms(rate_hz)
-    tag = target if target == "echo" else f"dnacd-{controller}"
+    tag = _tag(target, controller)
     wd = workdir / tag
     wd.mkdir(parents=True, exist_ok=True)
     out = wd / "split.json"
@@ -221,12 +220,12 @@ def run_split(target: str, rate_hz: float, duration_s: float, workdir: Path, *, 
 
 def run_callgrind(target: str, rate_hz: float, duration_s: float, workdir: Path, *, controller: str = "dnac") -> dict:
     """Instructions of the whole companion process over a window of duration_s at rate_hz, under callgrind."""
-    from dnacd.tools.bench.latency import BenchError
+    from dnacd.tools.bench.latency import BenchError, _stop
     from dnacd.tools.bench.vehicle import default_fcu_step_ms
 
     k = default_fcu_step_ms(rate_hz)
-    tag = (target if target == "echo" else f"dnacd-{controller}") + f"-cg{rate_hz:g}"
-    wd = workdir / tag
+    tag = _tag(target, controller)
+    wd = workdir / f"{tag}-cg{rate_hz:g}"
     wd.mkdir(parents=True, exist_ok=True)
     veh, lines, link = _vehicle(rate_hz, k, wd)
     comp = None
@@ -255,7 +254,7 @@ def run_callgrind(target: str, rate_hz: float, duration_s: float, workdir: Path,
             if line.startswith(("summary:", "totals:")):
                 ir = int(line.split()[1])
     if ir is None:
-        raise BenchError(f"{tag}: no callgrind dump in {wd}")
+        raise BenchError(f"{tag} at {rate_hz:g} Hz: no callgrind dump in {wd}")
     return {"companion": tag, "rate_hz": rate_hz, "window_s": round(w1 - w0, 2), "answered": _answered(wd),
             "instructions": ir, "instructions_per_s": round(ir / (w1 - w0))}
 
