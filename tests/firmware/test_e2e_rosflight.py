@@ -284,16 +284,22 @@ def test_daemon_killed_firmware_times_out(tmp_path):
     assert d["t_s"][k0] >= kill_at, "the firmware's counter stopped before the kill"
     last = (d["offset_applied_roll"][k0 + 1], d["offset_applied_pitch"][k0 + 1])
     assert max(map(abs, last)) > 0.0, "the held offset was zero already (vacuous timeout check)"
+    # The offset expires OFFSET_TIMEOUT after the sample it answers: t0's own, or an
+    # older one when the companion's last answer came late (a loaded box, short waits).
+    (ans,) = [r for r in res.rows if r["accepted"]][-1:]
+    assert int(ans["fcu_time_usec"]) == t0, (ans, t0)
+    ts = int(ans["time_usec"])
+    assert t0 - ts < OFFSET_AGE_US, (ts, t0)
     fcu = d["fcu_time_usec"]
-    # Held while fresh (<= OFFSET_TIMEOUT since accepted), zero from the first step after.
-    held = (fcu > t0) & (fcu - t0 <= OFFSET_TIMEOUT_US)
-    assert held.sum() == OFFSET_TIMEOUT_US // PERIOD_US
+    # Held while fresh (<= OFFSET_TIMEOUT since its sample), zero from the first step after.
+    held = (fcu > t0) & (fcu - ts <= OFFSET_TIMEOUT_US)
+    assert held.sum() == (ts + OFFSET_TIMEOUT_US - t0) // PERIOD_US
     assert np.all(d["offset_applied_roll"][held] == last[0]) and np.all(d["offset_applied_pitch"][held] == last[1])
-    stale = fcu - t0 > OFFSET_TIMEOUT_US
+    stale = fcu - ts > OFFSET_TIMEOUT_US
     assert stale.sum() > 100 and np.all(applied(d)[stale] == 0.0)
     # Its timed_out counter counts the one fresh -> stale transition, at that step.
     first_stale = int(np.nonzero(d["fw_timed_out"] == 1)[0][0])
-    assert 0 < fcu[first_stale] - t0 - OFFSET_TIMEOUT_US <= PERIOD_US, fcu[first_stale] - t0
+    assert 0 < fcu[first_stale] - ts - OFFSET_TIMEOUT_US <= PERIOD_US, fcu[first_stale] - ts
     check_limit(res.rows, LIMIT)
     check_fw_limit(d)
 
