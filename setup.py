@@ -17,11 +17,13 @@ DNACD_ALLOW_NO_ROSFLIGHT=1 (then the package speaks the common dialect only and
 says so when asked for rosflight). Editable installs skip this: .ci/setup runs
 ``python -m dnacd.link.dialects --build`` in the tree.
 
-The C extension dnacd.control._dnac_native (the DNAC per-step kernels) is
-optional: without a compiler, or when its compile fails, the build says so and
-goes on, and the installed package runs the pure-Python path
-(dnacd.control.kernels chooses at run time). It is compiled without FMA
-contraction and without fast-math, so its floats are Python's bit for bit.
+The C extensions dnacd.control._dnac_native (the DNAC per-step kernels) and
+dnacd.link._frame_native (the hot messages' MAVLink framing) are optional:
+without a compiler, or when a compile fails, the build says so and goes on,
+and the installed package runs the pure-Python path
+(dnacd.control.kernels and dnacd.link.native choose at run time). The
+kernels are compiled without FMA contraction and without fast-math, so their
+floats are Python's bit for bit.
 """
 
 import importlib.util
@@ -91,13 +93,13 @@ class OptionalBuildExt(build_ext):
         try:
             super().run()
         except Exception as exc:  # e.g. no compiler at all: raised before any extension is tried
-            print(f"dnacd: native kernels NOT built ({exc}); the pure-Python path will run", flush=True)
+            print(f"dnacd: native extensions NOT built ({exc}); the pure-Python paths will run", flush=True)
 
     def build_extension(self, ext):
         try:
             super().build_extension(ext)
         except Exception as exc:
-            print(f"dnacd: native kernels NOT built ({exc}); the pure-Python path will run", flush=True)
+            print(f"dnacd: native {ext.name} NOT built ({exc}); the pure-Python path will run", flush=True)
 
 
 NATIVE = Extension(
@@ -107,4 +109,10 @@ NATIVE = Extension(
     optional=True,
 )
 
-setup(cmdclass={"build_py": BuildPy, "sdist": Sdist, "build_ext": OptionalBuildExt}, ext_modules=[NATIVE])
+FRAMING = Extension(
+    "dnacd.link._frame_native", ["dnacd/link/_frame_native.c"],
+    extra_compile_args=["-O2", "-std=c11"],
+    optional=True,
+)
+
+setup(cmdclass={"build_py": BuildPy, "sdist": Sdist, "build_ext": OptionalBuildExt}, ext_modules=[NATIVE, FRAMING])

@@ -50,14 +50,16 @@ class Codec:
     cannot sign. signing_timestamp: the first signing timestamp [10 us since
     2015-01-01] (default: the clock's; see signing.start_timestamp).
     fast: False parses and encodes everything with pymavlink (the reference
-    the hot path is proved against; same results, slower).
+    the hot path is proved against; same results, slower). native: the hot
+    path's framing, None for the run-time choice (dnacd.link.native), False
+    for the pure-Python loop, True for the C scanner (see fastcodec.py).
     """
 
     def __init__(self, *, source_system: int, source_component: int, target_system: int,
                  target_component: int, stats: LinkStats | None = None,
                  signing_key: bytes | None = None, signing_link_id: int = 0,
                  signing_required: bool = False, datagram: bool = False, dialect=mavlink2,
-                 signing_timestamp: int | None = None, fast: bool = True) -> None:
+                 signing_timestamp: int | None = None, fast: bool = True, native=None) -> None:
         self.datagram = datagram
         self.dialect = dialect
         self._sink = FrameSink()
@@ -73,8 +75,24 @@ class Codec:
             setup_signing(self.mav, signing_key, signing_link_id, signing_required, signing_timestamp)
         self.fast = fast
         self._parser = FastParser(self.mav, dialect, target_system=target_system, target_component=target_component,
-                                  datagram=datagram) if fast else None
-        self._encoder = FastEncoder(self.mav, dialect) if fast else None
+                                  datagram=datagram, native=native) if fast else None
+        self._encoder = FastEncoder(self.mav, dialect, native=native) if fast else None
+
+    @property
+    def framing(self) -> dict:
+        """{"path": "native" | "pure" | "pymavlink", "reason": why}: how this
+        link frames its hot messages (the status document's link.framing)."""
+        p = self._parser
+        if p is None:
+            return {"path": "pymavlink", "reason": "the hot path is off (fast=False)"}
+        if p.path == "native":
+            if self.signing:
+                return {"path": "pure", "reason": "a signing key: signed links frame in Python (fastcodec.py)"}
+            return {"path": "native", "reason": "the C scanner (dnacd.link.native)"}
+        from dnacd.link import native
+
+        st = native.status()
+        return {"path": "pure", "reason": st["reason"] if st["path"] == "pure" else "asked for (native=False)"}
 
     def decode(self, data: bytes) -> list:
         """Parse received bytes; return the autopilot's accepted messages (in order)."""

@@ -15,7 +15,11 @@ policy (pymavlink's own signing state and ``check_signature``: timestamps
 per (link id, system, component), the key, allow_unsigned_callback),
 MAVLink 2 zero-truncated payloads (zero padded) and the fields are done
 here; every other message goes to pymavlink's ``decode`` unchanged.
-tests/daemon/test_fastcodec_equivalence.py proves the equivalence.
+tests/daemon/test_fastcodec_equivalence.py proves the equivalence, on both
+paths: the frames of a link without a signing key go through the C scanner
+of dnacd/link/_frame_native.c when the run-time choice (dnacd.link.native)
+takes it, and through the Python loop here otherwise; a keyed link always
+takes the Python loop (the signing state is pymavlink's).
 
 Hot messages are compiled from the dialect module's generated classes
 (field names, types, wire order, array lengths, the payload Struct,
@@ -30,7 +34,8 @@ get_srcSystem, ...), not a pymavlink object.
 :class:`FastEncoder` packs a hot message from its constructor's arguments
 into the same bytes as pymavlink's ``MAVLink.send`` (MAVLink 2 trailing-zero
 truncation, CRC_EXTRA, signing with the shared signing state; MAVLink 1 for a
-1.0 dialect) and advances the same sequence number.
+1.0 dialect) and advances the same sequence number; an unsigned frame's
+header, truncation and CRC are done in C when the native path runs.
 """
 
 from __future__ import annotations
@@ -52,10 +57,24 @@ V1 = 0xFE  # MAVLink 1 start marker
 V2 = 0xFD  # MAVLink 2 start marker
 IFLAG_SIGNED = 0x01
 SIGNATURE_LEN = 13
+_CRC, _BAD, _FOREIGN, _SIG, _BUG = range(5)  # why FastParser._other did not accept a frame
 
 COMMON_HOT = ("ATTITUDE", "ATTITUDE_TARGET", "ACTUATOR_CONTROL_TARGET", "HEARTBEAT", "SET_ACTUATOR_CONTROL_TARGET")
 ROSFLIGHT_HOT = ("HEARTBEAT", "ATTITUDE_QUATERNION")  # + every message of the contract XML
 _CONTRACT_XML = Path(__file__).resolve().parent / "rosflight_dnac.xml"
+
+
+def _framing_module(native):
+    """The C framing module for a parser or encoder. ``native``: None, the
+    run-time choice (dnacd.link.native); False, none (the pure loop); True,
+    the built module (ImportError when there is none); or a module to use."""
+    if native is False:
+        return None
+    if native is None or native is True:
+        from dnacd.link import native as choice  # not at import: its self-test builds codecs of this module
+
+        return choice.module() if native is None else choice.load()
+    return native
 
 
 def _crc_table() -> list[int]:
@@ -231,7 +250,7 @@ class FastParser:
     caller in one go (statistics batched per buffer)."""
 
     def __init__(self, mav, dialect, *, target_system: int, target_component: int, datagram: bool,
-                 names: tuple[str, ...] | None = None) -> None:
+                 names: tuple[str, ...] | None = None, native: bool | None = None) -> None:
         self.mav = mav
         self.dialect = dialect
         self.target_system = target_system
@@ -247,6 +266,15 @@ class FastParser:
         self._ignore_crc = bool(dialect.MAVLINK_IGNORE_CRC)
         self._crc = _mcrf4xx or crc_x25  # the CRC of a bytes-like from an initial value (native when installed)
         self._mav_error = dialect.MAVError
+        mod = _framing_module(native)
+        self._scanner = None if mod is None else mod.Scanner(
+            [(mid, h.extra_int, h.size, h.cls.unpacker.format, h.M._make) for mid, h in self.hot.items()],
+            target_system, target_component, self._ignore_crc)
+
+    @property
+    def path(self) -> str:
+        """"native" when the C scanner frames this link's hot messages, else "pure"."""
+        return "pure" if self._scanner is None else "native"
 
     def reset(self) -> None:
         self._pending = b""
@@ -256,6 +284,8 @@ class FastParser:
         return len(self._pending)
 
     def parse(self, data):
+        if self._scanner is not None and self.mav.signing.secret_key is None:
+            return self._parse_native(data)
         buf = self._pending + data if self._pending else data
         n = len(buf)
         i = 0
@@ -305,25 +335,19 @@ class FastParser:
                 seq, src, comp, mid = _HDR1(buf, start)
             h = hot.get(mid)
             if h is None:  # every other message: pymavlink's own decode of the frame
-                try:
-                    m = self.mav.decode(bytearray(buf[start:i]))
-                except self._mav_error as e:
-                    reason = e.message
-                    if "CRC" in reason:
+                m = self._other(buf, start, i)
+                if m.__class__ is int:
+                    if m == _CRC:
                         crc_err += 1
-                    elif "signature" in reason:
-                        sig_rej += 1
-                    else:
+                    elif m == _BAD:
                         bad += 1
-                    continue
-                except Exception:  # what Codec did on a pymavlink bug: this whole buffer counts as one bad frame
-                    self._pending = b""
-                    return [], (0, 1, 0, 0, ())
-                if m.get_srcSystem() != ts or m.get_srcComponent() != tc:
-                    foreign += 1
-                    continue
-                if key is not None and badly_signed(m):
-                    sig_rej += 1
+                    elif m == _FOREIGN:
+                        foreign += 1
+                    elif m == _SIG:
+                        sig_rej += 1
+                    else:  # what Codec did on a pymavlink bug: this whole buffer counts as one bad frame
+                        self._pending = b""
+                        return [], (0, 1, 0, 0, ())
                     continue
                 seqs.append(m.get_seq())
                 out.append(m)
@@ -375,17 +399,81 @@ class FastParser:
                 t = h.unpack(bytes(buf[start + hl:pend]) + h.pad[mlen])
             seqs.append(seq)
             out.append(h.M._make(seq, src, comp, sig_ok, t))
-        if i < n:
-            if self.datagram:
-                self._pending = b""
-                bad += 1  # a frame cut short inside this datagram
-            else:
-                self._pending = bytes(buf[i:])
-        elif self._pending:
-            self._pending = b""
+        bad += self._keep(buf, i, n)
         if crc_err or bad or foreign or sig_rej or seqs:
             return out, (crc_err, bad, foreign, sig_rej, seqs)
         return out, None
+
+    def _parse_native(self, data):
+        """parse() by the C scanner (a link without a signing key; same results)."""
+        buf = self._pending + data if self._pending else data
+        out = []
+        seqs = []
+        scan = self._scanner.scan
+        i, crc_err, bad, foreign, signed, end = scan(buf, 0, out, seqs)
+        if signed:
+            self.mav.signing.sig_count += signed
+        sig_rej = 0
+        while end >= 0:  # a frame that is not hot, from i to end: pymavlink's decode, then scan on
+            m = self._other(buf, i, end)
+            if m.__class__ is int:
+                if m == _CRC:
+                    crc_err += 1
+                elif m == _BAD:
+                    bad += 1
+                elif m == _FOREIGN:
+                    foreign += 1
+                elif m == _SIG:
+                    sig_rej += 1
+                else:  # a pymavlink bug: this whole buffer counts as one bad frame (as parse())
+                    self._pending = b""
+                    return [], (0, 1, 0, 0, ())
+            else:
+                seqs.append(m.get_seq())
+                out.append(m)
+            i, c, b, f, signed, end = scan(buf, end, out, seqs)
+            crc_err += c
+            bad += b
+            foreign += f
+            if signed:
+                self.mav.signing.sig_count += signed
+        bad += self._keep(buf, i, len(buf))
+        if crc_err or bad or foreign or sig_rej or seqs:
+            return out, (crc_err, bad, foreign, sig_rej, seqs)
+        return out, None
+
+    def _other(self, buf, start: int, end: int):
+        """The frame buf[start:end] of a message that is not hot, by pymavlink's
+        decode: the accepted message, or why not (_CRC, _BAD, _FOREIGN, _SIG;
+        _BUG when pymavlink raised something other than its MAVError)."""
+        try:
+            m = self.mav.decode(bytearray(buf[start:end]))
+        except self._mav_error as e:
+            reason = e.message
+            if "CRC" in reason:
+                return _CRC
+            if "signature" in reason:
+                return _SIG
+            return _BAD
+        except Exception:
+            return _BUG
+        if m.get_srcSystem() != self.target_system or m.get_srcComponent() != self.target_component:
+            return _FOREIGN
+        if self.mav.signing.secret_key is not None and badly_signed(m):
+            return _SIG
+        return m
+
+    def _keep(self, buf, i: int, n: int) -> int:
+        """The bytes from i on (a frame's start, n - i < its size) held for the
+        next parse, or on a datagram link dropped as one bad frame (returns 1)."""
+        if i < n:
+            if self.datagram:
+                self._pending = b""
+                return 1  # a frame cut short inside this datagram
+            self._pending = bytes(buf[i:])
+        elif self._pending:
+            self._pending = b""
+        return 0
 
 
 class FastEncoder:
@@ -393,9 +481,11 @@ class FastEncoder:
     class (None for any other), exactly as ``mav.send(cls(*args))`` would
     write them, advancing mav.seq and signing with mav.signing."""
 
-    def __init__(self, mav, dialect, names: tuple[str, ...] | None = None) -> None:
+    def __init__(self, mav, dialect, names: tuple[str, ...] | None = None, native: bool | None = None) -> None:
         self.mav = mav
         self.v2 = float(dialect.WIRE_PROTOCOL_VERSION) == 2.0
+        mod = _framing_module(native)
+        self._frame_c = None if mod is None else mod.frame  # the unsigned frame in C (same bytes)
         self._packers: dict = {}
         by_name = {cls.msgname: cls for cls in dialect.mavlink_map.values()}
         for n in (hot_names(dialect) if names is None else names):
@@ -430,6 +520,13 @@ class FastEncoder:
     def _frame(self, payload: bytes, mid: int, extra: int) -> bytes:
         mav = self.mav
         signing = mav.signing
+        fc = self._frame_c
+        if fc is not None and not signing.sign_outgoing:
+            frame = fc(payload, mav.seq, mav.srcSystem, mav.srcComponent, mid, extra, self.v2)
+            mav.seq = (mav.seq + 1) % 256
+            mav.total_packets_sent += 1
+            mav.total_bytes_sent += len(frame)
+            return frame
         if self.v2:
             plen = len(payload)
             while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 trailing-zero truncation

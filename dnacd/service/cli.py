@@ -432,6 +432,9 @@ def format_status(st: dict) -> str:
     kn = st.get("kernels")
     if kn:
         lines.append(f"kernels:     {kn.get('path', '-')} ({kn.get('reason', '-')})")
+    fr = (st.get("link") or {}).get("framing")
+    if fr:
+        lines.append(f"framing:     {fr.get('path', '-')} ({fr.get('reason', '-')})")
     mem, wts, bb = st.get("memory"), st.get("weights"), st.get("blackbox")
     if mem or wts or bb:
         parts = []

@@ -213,6 +213,8 @@ class Daemon:
                                            for m in (core.requests.accepted if core else ()))}
         link.update(self.stats.as_dict())
         link["reconnects"] = self.reconnects
+        if self.messages is not None:  # how the hot messages are framed: native (C) or pure Python, and why
+            link["framing"] = self.messages.codec.framing
         fcu = self.messages.fcu_offsets if self.messages is not None else None
         if fcu is not None:  # the firmware's own offset counters (rosflight)
             link["fcu_offsets"] = dict(fcu)

@@ -40,6 +40,8 @@ def test_heartbeat_stream_requests_and_foreign_ids(tmp_path):
     # The step kernels the daemon runs: the choice this process makes from the same tree and environment.
     from dnacd.control import kernels
     assert st["kernels"] == kernels.status(), st["kernels"]
+    from dnacd.link import native  # the framing too: native wherever this process's choice is (no signing here)
+    assert st["link"]["framing"]["path"] == native.status()["path"], st["link"]["framing"]
     # Frames from system 2 and from component 2 (absurd attitudes) were ignored and counted.
     assert st["link"]["foreign_frames"] > 500
     assert st["vehicle"]["invalid_attitude"] == 0

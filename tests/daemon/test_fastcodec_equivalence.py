@@ -9,8 +9,11 @@ every field bit-exact, NaN payloads included), every LinkStats counter and
 the sequence state, and the signing state (per-stream timestamps, our
 timestamp, the signature counters). The encoder must write the same bytes as
 pymavlink's send, signed or not, and advance the same sequence number.
-A last test breaks the hot path's CRC check on purpose and shows that this
-comparison catches it."""
+Every comparison runs on both framings of the hot path: the pure-Python loop
+and the C scanner (dnacd/link/_frame_native.c; those cases skip, with the
+reason, only where it was not built, and CI fails without it:
+tests/daemon/test_native_framing.py). Two last tests break the hot path's CRC
+check on purpose, one per framing, and show that this comparison catches it."""
 
 from __future__ import annotations
 
@@ -22,7 +25,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common
 
-from dnacd.link import dialects, fastcodec
+from dnacd.link import dialects, fastcodec, native
 from dnacd.link.codec import Codec, FrameSink
 from dnacd.link.signing import setup_signing
 
@@ -30,6 +33,13 @@ try:
     ROSFLIGHT = dialects.load("rosflight")
 except dialects.DialectError:  # the set-up generates it; without it only common is proved
     ROSFLIGHT = None
+
+try:
+    NATIVE, WHY_NOT = native.load(), None
+except ImportError as exc:  # not built here: the native cases skip and say why
+    NATIVE, WHY_NOT = None, f"dnacd.link._frame_native not built ({exc})"
+PATHS = [pytest.param(False, id="pure"),
+         pytest.param(True, id="native", marks=pytest.mark.skipif(NATIVE is None, reason=WHY_NOT or "built"))]
 
 SETTINGS = settings(max_examples=150, deadline=None, derandomize=True, database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -137,12 +147,12 @@ def traffic(draw, dialect, names):
     return [b for b in out if b] or [b""]
 
 
-def make(dialect, fast: bool, *, datagram: bool, signing: str):
+def make(dialect, fast: bool, *, datagram: bool, signing: str, native: bool = False):
     kw = {}
     if signing != "off":
         kw = {"signing_key": KEY, "signing_link_id": 2, "signing_required": signing == "required"}
     c = Codec(source_system=1, source_component=191, target_system=TS, target_component=TC,
-              datagram=datagram, dialect=dialect, fast=fast, **kw)
+              datagram=datagram, dialect=dialect, fast=fast, native=native, **kw)
     if signing != "off":
         c.mav.signing.timestamp = 10 ** 12  # a fixed "now" both share (setup_signing reads the wall clock)
     return c
@@ -172,10 +182,11 @@ def state(c: Codec):
 SEEN: dict = {}  # what the property runs exercised: accepted hot frames and every kind of rejection
 
 
-def same(dialect, buffers, *, datagram: bool, signing: str, ref_fast: bool = False):
-    ref = make(dialect, ref_fast, datagram=datagram, signing=signing)
-    hot = make(dialect, True, datagram=datagram, signing=signing)
+def same(dialect, buffers, *, datagram: bool, signing: str, native: bool = False, hot=None):
+    ref = make(dialect, False, datagram=datagram, signing=signing)
+    hot = hot or make(dialect, True, datagram=datagram, signing=signing, native=native)
     assert hot._parser is not None and ref._parser is None
+    assert hot._parser.path == ("native" if native else "pure")
     for b in buffers:
         a = [view(m) for m in ref.decode(b)]
         h = [view(m) for m in hot.decode(b)]
@@ -187,17 +198,18 @@ def same(dialect, buffers, *, datagram: bool, signing: str, ref_fast: bool = Fal
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("native", PATHS)
 @pytest.mark.parametrize("dialect,names", DIALECTS)
 @pytest.mark.parametrize("signing", ["off", "allowed", "required"])
 @pytest.mark.parametrize("datagram", [True, False], ids=["udp", "serial"])
-def test_decoder_is_pymavlink(dialect, names, signing, datagram):
+def test_decoder_is_pymavlink(dialect, names, signing, datagram, native):
     if signing != "off" and dialect.WIRE_PROTOCOL_VERSION == "1.0":
         pytest.skip("MAVLink 1 cannot sign (Codec refuses a key)")
 
     @SETTINGS
     @given(traffic(dialect, names))
     def prop(buffers):
-        same(dialect, buffers, datagram=datagram, signing=signing)
+        same(dialect, buffers, datagram=datagram, signing=signing, native=native)
 
     SEEN.clear()
     prop()
@@ -216,18 +228,21 @@ def test_every_hot_message_is_seen_by_the_property():
         assert hot and hot <= set(names), hot - set(names)
 
 
-def test_decoder_is_pymavlink_quick():
-    """A short sample of the property (the tier without slow tests): common, UDP, signing allowed."""
+@pytest.mark.parametrize("native", PATHS)
+@pytest.mark.parametrize("signing", ["off", "allowed"])
+def test_decoder_is_pymavlink_quick(signing, native):
+    """A short sample of the property (the tier without slow tests): common, UDP."""
     @settings(SETTINGS, max_examples=15)
     @given(traffic(common, COMMON_MSGS))
     def prop(buffers):
-        same(common, buffers, datagram=True, signing="allowed")
+        same(common, buffers, datagram=True, signing=signing, native=native)
 
     prop()
 
 
+@pytest.mark.parametrize("native", PATHS)
 @pytest.mark.parametrize("dialect,names", DIALECTS)
-def test_sequence_gaps_and_duplicates(dialect, names):
+def test_sequence_gaps_and_duplicates(dialect, names, native):
     """Gaps, a duplicate and a wrap of the sender's sequence number count the same on both paths."""
     cls = classes(dialect, ("HEARTBEAT",))[0]
     args = [0] * len(cls.fieldnames)
@@ -238,14 +253,15 @@ def test_sequence_gaps_and_duplicates(dialect, names):
         m.seq = seq
         m.send(cls(*args))
         frames.append(sink.buf)
-    same(dialect, frames, datagram=True, signing="off")
-    hot = make(dialect, True, datagram=True, signing="off")
+    same(dialect, frames, datagram=True, signing="off", native=native)
+    hot = make(dialect, True, datagram=True, signing="off", native=native)
     for f in frames:
         hot.decode(f)
     assert hot.stats.seq_gaps == 3 + 1  # 5 -> 9 misses 3, 255 -> 1 misses 1 (seq 0); a duplicate and steps back count none
 
 
-def test_nan_payload_and_truncated_payload_bit_exact():
+@pytest.mark.parametrize("native", PATHS)
+def test_nan_payload_and_truncated_payload_bit_exact(native):
     """Hand-made cases: a signalling NaN with a payload, and a MAVLink 2 payload cut to its last non-zero byte."""
     nan = struct.unpack("<f", struct.pack("<I", 0x7FA12345))[0]
     sink = FrameSink()
@@ -253,16 +269,17 @@ def test_nan_payload_and_truncated_payload_bit_exact():
     m.send(common.MAVLink_attitude_message(7, nan, 0.0, 0.0, 0.0, 0.0, 0.0))
     f = sink.buf
     assert f[1] < common.MAVLink_attitude_message.unpacker.size  # truncated on the wire
-    hot = make(common, True, datagram=True, signing="off")
+    hot = make(common, True, datagram=True, signing="off", native=native)
     (a,) = hot.decode(f)
     assert struct.pack("<d", a.roll) == struct.pack("<d", nan) and math.isnan(a.roll) and a.pitch == 0.0
-    same(common, [f, f + f[:5], f[3:] + f], datagram=True, signing="off")
+    same(common, [f, f + f[:5], f[3:] + f], datagram=True, signing="off", native=native)
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("native", PATHS)
 @pytest.mark.parametrize("dialect,names", DIALECTS)
 @pytest.mark.parametrize("signed", [False, True])
-def test_encoder_is_pymavlink(dialect, names, signed):
+def test_encoder_is_pymavlink(dialect, names, signed, native):
     if signed and dialect.WIRE_PROTOCOL_VERSION == "1.0":
         pytest.skip("MAVLink 1 cannot sign")
     hot_classes = [c for c in classes(dialect, fastcodec.hot_names(dialect))]
@@ -275,7 +292,7 @@ def test_encoder_is_pymavlink(dialect, names, signed):
         ref = Codec(source_system=1, source_component=191, target_system=TS, target_component=TC,
                     dialect=dialect, fast=False, **({"signing_key": KEY, "signing_link_id": 3} if signed else {}))
         hot = Codec(source_system=1, source_component=191, target_system=TS, target_component=TC,
-                    dialect=dialect, **({"signing_key": KEY, "signing_link_id": 3} if signed else {}))
+                    dialect=dialect, native=native, **({"signing_key": KEY, "signing_link_id": 3} if signed else {}))
         for c in (ref, hot):
             c.mav.seq = seq0
             c.mav.signing.timestamp = 10 ** 12
@@ -290,7 +307,7 @@ def test_encoder_is_pymavlink(dialect, names, signed):
 
 
 def test_the_comparison_catches_a_broken_crc_check(monkeypatch):
-    """The property has teeth: a hot path that accepts any CRC differs from pymavlink on a damaged frame."""
+    """The property has teeth: a pure hot path that accepts any CRC differs from pymavlink on a damaged frame."""
     sink = FrameSink()
     m = common.MAVLink(sink, srcSystem=TS, srcComponent=TC)
     m.send(common.MAVLink_attitude_message(7, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6))
@@ -310,6 +327,23 @@ def test_the_comparison_catches_a_broken_crc_check(monkeypatch):
     monkeypatch.setattr(fastcodec.FastParser, "__init__", init)
     with pytest.raises(AssertionError):
         same(common, [bytes(f)], datagram=True, signing="off")
+
+
+@pytest.mark.skipif(NATIVE is None, reason=WHY_NOT or "built")
+def test_the_comparison_catches_a_broken_native_crc_check():
+    """The same teeth on the C scanner: built to ignore CRCs, it accepts the damaged frame pymavlink rejects."""
+    sink = FrameSink()
+    m = common.MAVLink(sink, srcSystem=TS, srcComponent=TC)
+    m.send(common.MAVLink_attitude_message(7, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6))
+    f = bytearray(sink.buf)
+    f[12] ^= 0x40
+    same(common, [bytes(f)], datagram=True, signing="off", native=True)  # the real scanner: rejected
+    broken = make(common, True, datagram=True, signing="off", native=True)
+    p = broken._parser
+    p._scanner = NATIVE.Scanner([(mid, h.extra_int, h.size, h.cls.unpacker.format, h.M._make)
+                                 for mid, h in p.hot.items()], TS, TC, True)  # ignore_crc
+    with pytest.raises(AssertionError):
+        same(common, [bytes(f)], datagram=True, signing="off", native=True, hot=broken)
 
 
 @SETTINGS
