@@ -7,7 +7,8 @@ runs only when
 
 - the module imports (it was built for this Python and platform),
 - the pure path is not forced (``DNACD_PURE_PYTHON=1``, the variable that also
-  forces the pure step kernels: dnacd.control.kernels), and
+  forces the pure step kernels: dnacd.control.kernels; or ``DNACD_PURE_FRAMING=1``,
+  the framing alone, for measuring what it buys), and
 - its start-up self-test gives the Python loop's results on fixed traffic:
   every hot message of the common dialect whole, zero-truncated, with NaN
   payloads, damaged, foreign, flagged signed, in MAVLink 1 framing, behind
@@ -26,9 +27,10 @@ import logging
 import os
 import struct
 
-__all__ = ["ENV_PURE", "load", "module", "self_test", "status"]
+__all__ = ["ENV_PURE", "ENV_PURE_FRAMING", "load", "module", "self_test", "status"]
 
 ENV_PURE = "DNACD_PURE_PYTHON"  # "1": the pure-Python paths, whatever is built
+ENV_PURE_FRAMING = "DNACD_PURE_FRAMING"  # "1": the pure framing only (the step kernels as chosen)
 
 _log = logging.getLogger("dnacd.link.native")
 _choice: tuple | None = None  # (module or None, reason)
@@ -121,8 +123,9 @@ def self_test(mod) -> str | None:
 
 
 def _choose() -> tuple:
-    if os.environ.get(ENV_PURE, "") == "1":
-        return None, f"pure path forced ({ENV_PURE}=1)"
+    for var in (ENV_PURE, ENV_PURE_FRAMING):
+        if os.environ.get(var, "") == "1":
+            return None, f"pure path forced ({var}=1)"
     try:
         mod = load()
     except ImportError as exc:
@@ -142,7 +145,7 @@ def module():
     if _choice is None:
         c = _choose()
         _choice = c
-        quiet = c[0] is not None or os.environ.get(ENV_PURE, "") == "1"  # a fallback nobody asked for warns
+        quiet = c[0] is not None or c[1].startswith("pure path forced")  # a fallback nobody asked for warns
         (_log.info if quiet else _log.warning)("hot-path framing: %s (%s)", "native" if c[0] else "pure", c[1])
     return _choice[0]
 

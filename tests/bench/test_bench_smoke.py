@@ -23,12 +23,17 @@ def test_latency_smoke_fields(tmp_path):
     out = tmp_path / "b.json"
     cmd = [sys.executable, "-m", "dnacd", "bench", "latency", "--rate", "200", "--duration", "1.5",
            "--reference", "echo,naive", "--warmup", "0.2", "--json", str(out), "--keep", str(tmp_path / "k"),
-           "--record", str(tmp_path / "rec.json")]
+           "--record", str(tmp_path / "rec.json"), "--variant", "py:framing=pure"]
     p = subprocess.run(cmd, cwd=str(REPO), capture_output=True, text=True, timeout=240)
     assert p.returncode == 0, p.stderr[-3000:]
     doc = json.loads(out.read_text())
-    runs = {r["target"]: r for r in doc["runs"]}
+    runs = {r["target"]: r for r in doc["runs"] if not r.get("variant")}
     assert set(runs) == {"echo", "dnacd", "naive"}
+    # The variant flew the same daemon with the Python framing; the plain run with the run-time choice.
+    from dnacd.link import native
+    (py,) = [r for r in doc["runs"] if r.get("variant") == "py"]
+    assert py["env"] == {native.ENV_PURE_FRAMING: "1"} and py["daemon"]["framing"]["path"] == "pure"
+    assert runs["dnacd"]["daemon"]["framing"]["path"] == native.status()["path"]
     for name, r in runs.items():
         for k in FIELDS:
             assert r[k] is not None, (name, k)
@@ -75,6 +80,7 @@ def test_latency_smoke_fields(tmp_path):
     (["latency", "--rate", "0"], "--rate 0"),
     (["latency", "--reference", "fast"], "'fast'"),
     (["latency", "--controller", "pid9"], "'pid9'"),
+    (["latency", "--variant", "py:framing=C"], "framing='C'"),
     (["sweep", "--rates", "200,x"], "200,x"),
 ])
 def test_bad_arguments_are_named(argv, needle):

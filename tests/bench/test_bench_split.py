@@ -30,11 +30,12 @@ def test_fit_two_rates_recovers_a_line():
 def test_split_smoke_fields(tmp_path):
     out = tmp_path / "s.json"
     p = subprocess.run([sys.executable, "-m", "dnacd", "bench", "split", "--rate", "200", "--duration", "1",
-                        "--rounds", "1", "--controllers", "none", "--segments", "--json", str(out)],
+                        "--rounds", "1", "--controllers", "none", "--segments", "--framings", "native,pure",
+                        "--json", str(out)],
                        cwd=str(REPO), capture_output=True, text=True, timeout=240)
     assert p.returncode == 0, p.stderr[-3000:]
     runs = {r["companion"]: r for r in json.loads(out.read_text())["runs"]}
-    assert set(runs) == {"echo", "dnacd-none"}
+    assert set(runs) == {"echo", "dnacd-none", "dnacd-none-pyframe"}  # the daemon once per framing
     for name, r in runs.items():
         assert 0 < r["answered"] <= 200, name
         # the main thread's time is the callback's plus the rest, all positive
@@ -57,6 +58,7 @@ def test_split_smoke_fields(tmp_path):
 
 def test_split_refuses_bad_arguments():
     for args, needle in ((["--controllers", "nope"], "--controllers"), (["--callgrind", "25"], "--callgrind"),
+                         (["--framings", "native,C"], "--framings"),
                          (["--rounds", "0"], "--rounds")):
         p = subprocess.run([sys.executable, "-m", "dnacd", "bench", "split"] + args, cwd=str(REPO),
                            capture_output=True, text=True, timeout=60)

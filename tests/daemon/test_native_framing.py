@@ -30,6 +30,7 @@ def fresh_choice(monkeypatch):
     """The choice made anew in the test (and the process's own restored after it)."""
     monkeypatch.setattr(native, "_choice", None)
     monkeypatch.delenv(native.ENV_PURE, raising=False)
+    monkeypatch.delenv(native.ENV_PURE_FRAMING, raising=False)
 
 
 def codec(**kw):
@@ -54,10 +55,11 @@ def test_the_built_module_passes_its_self_test():
     assert native.self_test(NATIVE) is None
 
 
-def test_forced_pure(fresh_choice, monkeypatch):
-    monkeypatch.setenv(native.ENV_PURE, "1")
+@pytest.mark.parametrize("var", [native.ENV_PURE, native.ENV_PURE_FRAMING])
+def test_forced_pure(fresh_choice, monkeypatch, var):
+    monkeypatch.setenv(var, "1")
     assert native.module() is None
-    assert native.status() == {"path": "pure", "reason": f"pure path forced ({native.ENV_PURE}=1)"}
+    assert native.status() == {"path": "pure", "reason": f"pure path forced ({var}=1)"}
     c = codec()
     assert c._parser.path == "pure" and c.framing["path"] == "pure"
     assert "forced" in c.framing["reason"]

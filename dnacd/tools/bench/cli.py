@@ -38,7 +38,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="experiment (repeatable): measure dnacd once more with these config overrides "
                         "(section.key=value, TOML values) and/or switch_interval_us=US (the daemon launched "
                         "with sys.setswitchinterval) and/or event_loop=asyncio|uvloop|auto (DNACD_EVENT_LOOP for the "
-                        "daemon); e.g. tel100:telemetry.rate_hz=100, uv:event_loop=uvloop")
+                        "daemon) and/or framing=pure|native (DNACD_PURE_FRAMING for the daemon: its per-sample "
+                        "messages framed by the Python loop or the C scanner); e.g. tel100:telemetry.rate_hz=100, "
+                        "uv:event_loop=uvloop, py:framing=pure")
     q.add_argument("--record", metavar="FILE.json",
                    help="also write the daemon's step-time distribution (its latency quantiles, us) here: the "
                         "compute model sim_link's link model draws from (sim_link/linkmodel.py, "
@@ -72,6 +74,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="rounds, each echo then every controller (default 2)")
     q.add_argument("--segments", action="store_true",
                    help="also split the daemon's callback: decode, core per sample type, send, end_step")
+    q.add_argument("--framings", default="native", metavar="LIST",
+                   help="the daemon's hot-path framing, comma-separated: native (the run-time choice) and/or pure "
+                        "(DNACD_PURE_FRAMING=1, the Python loop); each controller once per framing (default native)")
     q.add_argument("--callgrind", metavar="HZ,HZ", default=None,
                    help="instead: each companion under callgrind at these two rates, instructions per answer "
                         "and per second (minutes per run)")
@@ -137,8 +142,9 @@ def _refs(text: str) -> list[str]:
     return refs
 
 
-def parse_variant(text: str) -> tuple[str, dict, float | None, str | None]:
-    """'NAME:section.key=value,...' -> (NAME, {section: {key: value}}, switch_interval_us, event_loop).
+def parse_variant(text: str) -> tuple[str, dict, float | None, str | None, dict]:
+    """'NAME:section.key=value,...' -> (NAME, {section: {key: value}}, switch_interval_us, event_loop,
+    env): env holds the daemon's extra environment (``framing=pure``: DNACD_PURE_FRAMING=1).
 
     Config keys are parsed and checked by the config schema
     (dnacd.config.parse_override); ``controller.<name>.<key>`` lands as
@@ -154,6 +160,7 @@ def parse_variant(text: str) -> tuple[str, dict, float | None, str | None]:
     overrides: dict = {}
     switch = None
     event_loop = None
+    env: dict = {}
     for item in rest.split(","):
         key, eq, value = item.partition("=")
         key = key.strip()
@@ -175,13 +182,20 @@ def parse_variant(text: str) -> tuple[str, dict, float | None, str | None]:
                 raise ValueError(f"--variant {text!r}: event_loop={value!r} must be one of {', '.join(CHOICES)}")
             event_loop = v
             continue
+        if key == "framing":
+            from dnacd.link.native import ENV_PURE_FRAMING
+            v = value.strip().strip('"')
+            if v not in ("pure", "native"):
+                raise ValueError(f"--variant {text!r}: framing={value!r} must be pure or native")
+            env[ENV_PURE_FRAMING] = "1" if v == "pure" else "0"
+            continue
         try:
             dotted, v = parse_override(item)
         except ConfigError as e:
             raise ValueError(f"--variant {text!r}: {e}") from None
         sec, _, k = dotted.partition(".")
         overrides.setdefault(sec, {})[k] = v
-    return name.strip(), overrides, switch, event_loop
+    return name.strip(), overrides, switch, event_loop, env
 
 
 def _check_args(args) -> None:
@@ -408,7 +422,7 @@ def cmd_latency(args) -> int:
                                     telemetry=args.telemetry, warmup_s=args.warmup, sched=args.sched,
                                     variant=v[0] if v else None, overrides=v[1] if v else None,
                                     switch_interval_us=v[2] if v else None, event_loop=v[3] if v else None,
-                                    log=log))
+                                    env=v[4] if v else None, log=log))
         except BenchError as e:
             print(f"dnacd bench: {e}", file=sys.stderr)
             return 1
@@ -514,18 +528,23 @@ def cmd_split(args) -> int:
     from dnacd.tools.bench.latency import BenchError
     from dnacd.tools.bench.split import fit_two_rates, run_callgrind, run_split
 
+    from dnacd.tools.bench.split import FRAMINGS
+
+    frs = [f.strip() for f in args.framings.split(",") if f.strip()]
+    if not frs or any(f not in FRAMINGS for f in frs):
+        raise ValueError(f"--framings {args.framings!r}: each must be one of {', '.join(FRAMINGS)}")
     machine = _machine()
-    targets = [("echo", None)] + [("dnacd", c) for c in ctls]
+    targets = [("echo", None, "native")] + [("dnacd", c, f) for c in ctls for f in frs]
     runs, fits = [], []
     with _Workdir(args.keep) as wd:
         if rates is not None:
-            for t, c in targets:
+            for t, c, fr in targets:
                 pair = []
                 for r in rates:
-                    print(f"dnacd bench split: {t} {c or ''} under callgrind at {r:g} Hz for {args.duration:g} s ...",
-                          file=sys.stderr, flush=True)
+                    print(f"dnacd bench split: {t} {c or ''} {fr if c else ''} under callgrind at {r:g} Hz for "
+                          f"{args.duration:g} s ...", file=sys.stderr, flush=True)
                     try:
-                        pair.append(run_callgrind(t, r, args.duration, wd, controller=c or "dnac"))
+                        pair.append(run_callgrind(t, r, args.duration, wd, controller=c or "dnac", framing=fr))
                     except (BenchError, subprocess.SubprocessError) as e:
                         print(f"dnacd bench split: {e}", file=sys.stderr)
                 runs += pair
@@ -533,27 +552,27 @@ def cmd_split(args) -> int:
                     fits.append(dict(companion=pair[0]["companion"], **fit_two_rates(*pair)))
             print(f"dnacd bench split --callgrind: {rates[0]:g} and {rates[1]:g} Hz, {args.duration:g} s windows, "
                   f"{machine['cpus']} CPUs")
-            print(f"{'companion':<16} {'instructions/answer [k]':>24} {'instructions/s [M]':>19}")
+            print(f"{'companion':<24} {'instructions/answer [k]':>24} {'instructions/s [M]':>19}")
             for f in fits:
-                print(f"{f['companion']:<16} {f['per_answer_k']:>24} {f['per_second_M']:>19}")
+                print(f"{f['companion']:<24} {f['per_answer_k']:>24} {f['per_second_M']:>19}")
         else:
             for rnd in range(args.rounds):
-                for t, c in targets:
-                    print(f"dnacd bench split: round {rnd + 1}, {t} {c or ''} at {args.rate:g} Hz for "
-                          f"{args.duration:g} s ...", file=sys.stderr, flush=True)
+                for t, c, fr in targets:
+                    print(f"dnacd bench split: round {rnd + 1}, {t} {c or ''} {fr if c else ''} at {args.rate:g} Hz "
+                          f"for {args.duration:g} s ...", file=sys.stderr, flush=True)
                     try:
                         r = run_split(t, args.rate, args.duration, wd / f"r{rnd + 1}", controller=c or "dnac",
-                                      segments=args.segments)
+                                      segments=args.segments, framing=fr)
                     except BenchError as e:
                         print(f"dnacd bench split: {e}", file=sys.stderr)
                         continue
                     runs.append(dict(round=rnd + 1, **r))
             print(f"dnacd bench split: {args.rate:g} Hz, {args.duration:g} s windows, {machine['cpus']} CPUs, "
                   f"load {machine['loadavg_1_5_15']}; us of CPU per answered sample")
-            print(f"{'round':>5} {'companion':<12} {'process':>8} {'main thread':>12} {'in callback':>12} "
+            print(f"{'round':>5} {'companion':<20} {'process':>8} {'main thread':>12} {'in callback':>12} "
                   f"{'around it':>10} {'callbacks/answer':>17}")
             for r in runs:
-                print(f"{r['round']:>5} {r['companion']:<12} {r['process_cpu_us_per_answer']:>8} "
+                print(f"{r['round']:>5} {r['companion']:<20} {r['process_cpu_us_per_answer']:>8} "
                       f"{r['thread_cpu_us_per_answer']:>12} {r['callback_us_per_answer']:>12} "
                       f"{r['outside_us_per_answer']:>10} {r['callbacks_per_answer']:>17}")
                 if r.get("segments_us_per_answer"):

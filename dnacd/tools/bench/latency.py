@@ -230,7 +230,8 @@ _SWITCH_WRAPPER = ("import sys; sys.setswitchinterval({s!r}); from dnacd.service
 def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, controller: str = "dnac",
             telemetry: str = "off", warmup_s: float = 1.0, fcu_step_ms: int | None = None,
             sched: str = "other", switch_interval_us: float | None = None, variant: str | None = None,
-            overrides: dict | None = None, event_loop: str | None = None, log=None) -> dict:
+            overrides: dict | None = None, event_loop: str | None = None, env: dict | None = None,
+            log=None) -> dict:
     """Measure one companion; returns the run's figures (latency in us).
 
     sched: "other" (default scheduling) or "fifo": the vehicle and the
@@ -242,6 +243,7 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
     inversion; seen while developing this, p99 ~90 ms with telemetry on).
     switch_interval_us: dnacd only, run it with sys.setswitchinterval(us/1e6).
     event_loop: dnacd only, its DNACD_EVENT_LOOP (dnacd/service/eventloop.py); None = inherited.
+    env: dnacd only, more environment for it (e.g. DNACD_PURE_FRAMING=1).
     variant / overrides: dnacd only, a label and {section: {key: value}}
     merged into the generated config (experiments side by side).
     """
@@ -291,9 +293,10 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
                 raise BenchError(str(e)) from None
         else:
             cmd = [py, "-m", f"dnacd.tools.bench.{target}_ref", "--link", link]
-        env = None
+        env_add = dict(env or {}) if target == "dnacd" else {}
         if target == "dnacd" and event_loop:
-            env = dict(os.environ, DNACD_EVENT_LOOP=event_loop)
+            env_add["DNACD_EVENT_LOOP"] = event_loop
+        env = dict(os.environ, **env_add) if env_add else None
         companion = subprocess.Popen(prefix + cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=comp_err,
                                      env=env)
         try:
@@ -356,7 +359,8 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
            "telemetry": telemetry if target == "dnacd" else None, "sched": sched,
            "switch_interval_us": switch_interval_us if target == "dnacd" else None,
            "variant": variant if target == "dnacd" else None,
-           "event_loop": event_loop if target == "dnacd" else None, "overrides": overrides if target == "dnacd" else None}
+           "event_loop": event_loop if target == "dnacd" else None, "overrides": overrides if target == "dnacd" else None,
+           "env": env_add or None}
     res.update(latency_figures(data["latency_ns"]))
     lat_us = data["latency_ns"] / 1000.0
     res["_latency_us"] = lat_us  # the raw samples, for write_record (not printed, not in --json)
@@ -383,7 +387,9 @@ def run_one(target: str, rate_hz: float, duration_s: float, workdir: Path, *, co
                              "overruns": final["loop"]["overruns"],
                              "loop_latency_us": final["loop"]["latency_us"],
                              "trainer_cycles": final["trainer"]["cycles"],
-                             "telemetry": final.get("telemetry")}
+                             "telemetry": final.get("telemetry"),
+                             "framing": (final.get("link") or {}).get("framing"),
+                             "kernels": final.get("kernels")}
             # The children's share split by role (the trainer and the telemetry worker).
             span = w1 - w0
             for role, pid in (("trainer", (final.get("trainer") or {}).get("pid")),

@@ -153,26 +153,40 @@ def _answered(wd: Path) -> int:
     return int((np.load(wd / "vehicle.npz")["latency_ns"] >= 0).sum())
 
 
-def _tag(target: str, controller: str) -> str:
+FRAMINGS = ("native", "pure")  # the daemon's hot-path framing: the run-time choice, or the Python loop
+
+
+def _tag(target: str, controller: str, framing: str = "native") -> str:
     """The companion's name in the figures (and its run directory's)."""
-    return target if target == "echo" else f"dnacd-{controller}"
+    return target if target == "echo" else f"dnacd-{controller}" + ("-pyframe" if framing == "pure" else "")
+
+
+def _framing_env(target: str, framing: str) -> dict:
+    """The daemon's environment for its framing: "pure" forces the Python loop, "native" leaves the run-time choice."""
+    from dnacd.link.native import ENV_PURE_FRAMING
+
+    if framing not in FRAMINGS:
+        raise ValueError(f"framing {framing!r}: must be one of {', '.join(FRAMINGS)}")
+    return {ENV_PURE_FRAMING: "1" if framing == "pure" else "0"} if target != "echo" else {}
 
 
 def run_split(target: str, rate_hz: float, duration_s: float, workdir: Path, *, controller: str = "dnac",
-              segments: bool = False, warmup_s: float = 2.0) -> dict:
-    """One live run: the companion's thread CPU per answer, inside and around its receive callback."""
+              segments: bool = False, warmup_s: float = 2.0, framing: str = "native") -> dict:
+    """One live run: the companion's thread CPU per answer, inside and around its receive callback.
+    framing (dnacd only): "native", the run-time choice, or "pure", the Python loop forced."""
     from dnacd.tools.bench.latency import BenchError, _stop, cpu_snapshot
     from dnacd.tools.bench.vehicle import default_fcu_step_ms
 
     k = default_fcu_step_ms(rate_hz)
-    tag = _tag(target, controller)
+    tag = _tag(target, controller, framing)
     wd = workdir / tag
     wd.mkdir(parents=True, exist_ok=True)
     out = wd / "split.json"
     veh, lines, link = _vehicle(rate_hz, k, wd)
     comp = None
     try:
-        env = dict(os.environ, **{ENV_OUT: str(out), ENV_SEGMENTS: "1" if segments else "0"})
+        env = dict(os.environ, **{ENV_OUT: str(out), ENV_SEGMENTS: "1" if segments else "0"},
+                   **_framing_env(target, framing))
         kind = "echo" if target == "echo" else "daemon"
         comp = subprocess.Popen([sys.executable, "-m", "dnacd.tools.bench.split", "--child", kind]
                                 + _companion_argv(target, link, wd, k, controller, False),
@@ -218,13 +232,15 @@ def run_split(target: str, rate_hz: float, duration_s: float, workdir: Path, *, 
     return res
 
 
-def run_callgrind(target: str, rate_hz: float, duration_s: float, workdir: Path, *, controller: str = "dnac") -> dict:
-    """Instructions of the whole companion process over a window of duration_s at rate_hz, under callgrind."""
+def run_callgrind(target: str, rate_hz: float, duration_s: float, workdir: Path, *, controller: str = "dnac",
+                  framing: str = "native") -> dict:
+    """Instructions of the whole companion process over a window of duration_s at rate_hz, under callgrind
+    (framing as run_split's)."""
     from dnacd.tools.bench.latency import BenchError, _stop
     from dnacd.tools.bench.vehicle import default_fcu_step_ms
 
     k = default_fcu_step_ms(rate_hz)
-    tag = _tag(target, controller)
+    tag = _tag(target, controller, framing)
     wd = workdir / f"{tag}-cg{rate_hz:g}"
     wd.mkdir(parents=True, exist_ok=True)
     veh, lines, link = _vehicle(rate_hz, k, wd)
@@ -235,7 +251,8 @@ def run_callgrind(target: str, rate_hz: float, duration_s: float, workdir: Path,
         comp = subprocess.Popen(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg}", sys.executable] + mod
                                 + _companion_argv(target, link, wd, k, controller, True),
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                stderr=open(wd / "companion.stderr", "w"), env=dict(os.environ, PYTHONHASHSEED="0"))
+                                stderr=open(wd / "companion.stderr", "w"),
+                                env=dict(os.environ, PYTHONHASHSEED="0", **_framing_env(target, framing)))
         lines.wait_for("BENCH VEHICLE ANSWERING", 600.0, veh, "bench vehicle")
         time.sleep(2.0)
         subprocess.run(["callgrind_control", "-z", str(comp.pid)], capture_output=True, check=True, timeout=60)
