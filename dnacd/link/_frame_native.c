@@ -187,7 +187,7 @@ fail:
 static const Spec *lookup(const Scanner *self, uint32_t mid) {
     if (mid < 256) {
         int k = self->index[mid];
-        return k < 0 ? NULL : &self->specs[k];
+        return (k < 0 || k >= self->nspecs) ? NULL : &self->specs[k]; /* (a Scanner never initialised has none) */
     }
     for (int k = 0; k < self->nspecs; k++)
         if (self->specs[k].msgid == mid)

@@ -57,7 +57,7 @@ V1 = 0xFE  # MAVLink 1 start marker
 V2 = 0xFD  # MAVLink 2 start marker
 IFLAG_SIGNED = 0x01
 SIGNATURE_LEN = 13
-_CRC, _BAD, _FOREIGN, _SIG, _BUG = range(5)  # why FastParser._other did not accept a frame
+_CRC, _BAD, _FOREIGN, _SIG = range(4)  # why FastParser._take_other did not accept a frame (its counts' index)
 
 COMMON_HOT = ("ATTITUDE", "ATTITUDE_TARGET", "ACTUATOR_CONTROL_TARGET", "HEARTBEAT", "SET_ACTUATOR_CONTROL_TARGET")
 ROSFLIGHT_HOT = ("HEARTBEAT", "ATTITUDE_QUATERNION")  # + every message of the contract XML
@@ -291,6 +291,7 @@ class FastParser:
         i = 0
         out = []
         crc_err = bad = foreign = sig_rej = 0
+        slow = None  # the rejections of messages that are not hot (_take_other's counts)
         seqs = []
         hot = self.hot
         ts = self.target_system
@@ -335,22 +336,11 @@ class FastParser:
                 seq, src, comp, mid = _HDR1(buf, start)
             h = hot.get(mid)
             if h is None:  # every other message: pymavlink's own decode of the frame
-                m = self._other(buf, start, i)
-                if m.__class__ is int:
-                    if m == _CRC:
-                        crc_err += 1
-                    elif m == _BAD:
-                        bad += 1
-                    elif m == _FOREIGN:
-                        foreign += 1
-                    elif m == _SIG:
-                        sig_rej += 1
-                    else:  # what Codec did on a pymavlink bug: this whole buffer counts as one bad frame
-                        self._pending = b""
-                        return [], (0, 1, 0, 0, ())
-                    continue
-                seqs.append(m.get_seq())
-                out.append(m)
+                if slow is None:
+                    slow = [0, 0, 0, 0]
+                if not self._take_other(buf, start, i, out, seqs, slow):
+                    self._pending = b""  # what Codec did on a pymavlink bug: this whole buffer is one bad frame
+                    return [], (0, 1, 0, 0, ())
                 continue
             pend = start + hl + mlen  # payload end = CRC start
             # a slice of the frame (~50 bytes) costs less than a memoryview made, sliced and released
@@ -400,6 +390,11 @@ class FastParser:
             seqs.append(seq)
             out.append(h.M._make(seq, src, comp, sig_ok, t))
         bad += self._keep(buf, i, n)
+        if slow is not None:
+            crc_err += slow[_CRC]
+            bad += slow[_BAD]
+            foreign += slow[_FOREIGN]
+            sig_rej += slow[_SIG]
         if crc_err or bad or foreign or sig_rej or seqs:
             return out, (crc_err, bad, foreign, sig_rej, seqs)
         return out, None
@@ -414,54 +409,48 @@ class FastParser:
         if signed:
             self.mav.signing.sig_count += signed
         sig_rej = 0
-        while end >= 0:  # a frame that is not hot, from i to end: pymavlink's decode, then scan on
-            m = self._other(buf, i, end)
-            if m.__class__ is int:
-                if m == _CRC:
-                    crc_err += 1
-                elif m == _BAD:
-                    bad += 1
-                elif m == _FOREIGN:
-                    foreign += 1
-                elif m == _SIG:
-                    sig_rej += 1
-                else:  # a pymavlink bug: this whole buffer counts as one bad frame (as parse())
-                    self._pending = b""
+        if end >= 0:
+            slow = [0, 0, 0, 0]
+            while end >= 0:  # a frame that is not hot, from i to end: pymavlink's decode, then scan on
+                if not self._take_other(buf, i, end, out, seqs, slow):
+                    self._pending = b""  # a pymavlink bug: this whole buffer is one bad frame (as parse())
                     return [], (0, 1, 0, 0, ())
-            else:
-                seqs.append(m.get_seq())
-                out.append(m)
-            i, c, b, f, signed, end = scan(buf, end, out, seqs)
-            crc_err += c
-            bad += b
-            foreign += f
-            if signed:
-                self.mav.signing.sig_count += signed
+                i, c, b, f, signed, end = scan(buf, end, out, seqs)
+                crc_err += c
+                bad += b
+                foreign += f
+                if signed:
+                    self.mav.signing.sig_count += signed
+            crc_err += slow[_CRC]
+            bad += slow[_BAD]
+            foreign += slow[_FOREIGN]
+            sig_rej += slow[_SIG]
         bad += self._keep(buf, i, len(buf))
         if crc_err or bad or foreign or sig_rej or seqs:
             return out, (crc_err, bad, foreign, sig_rej, seqs)
         return out, None
 
-    def _other(self, buf, start: int, end: int):
+    def _take_other(self, buf, start: int, end: int, out: list, seqs: list, counts: list) -> bool:
         """The frame buf[start:end] of a message that is not hot, by pymavlink's
-        decode: the accepted message, or why not (_CRC, _BAD, _FOREIGN, _SIG;
-        _BUG when pymavlink raised something other than its MAVError)."""
+        decode: appended to out (its sequence number to seqs) when accepted,
+        else counted in counts[_CRC | _BAD | _FOREIGN | _SIG]. False when
+        pymavlink raised something other than its MAVError (a bug of its own)."""
         try:
             m = self.mav.decode(bytearray(buf[start:end]))
         except self._mav_error as e:
             reason = e.message
-            if "CRC" in reason:
-                return _CRC
-            if "signature" in reason:
-                return _SIG
-            return _BAD
+            counts[_CRC if "CRC" in reason else (_SIG if "signature" in reason else _BAD)] += 1
+            return True
         except Exception:
-            return _BUG
+            return False
         if m.get_srcSystem() != self.target_system or m.get_srcComponent() != self.target_component:
-            return _FOREIGN
-        if self.mav.signing.secret_key is not None and badly_signed(m):
-            return _SIG
-        return m
+            counts[_FOREIGN] += 1
+        elif self.mav.signing.secret_key is not None and badly_signed(m):
+            counts[_SIG] += 1
+        else:
+            seqs.append(m.get_seq())
+            out.append(m)
+        return True
 
     def _keep(self, buf, i: int, n: int) -> int:
         """The bytes from i on (a frame's start, n - i < its size) held for the

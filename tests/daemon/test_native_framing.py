@@ -123,3 +123,23 @@ def test_a_pymavlink_failure_on_another_message_costs_the_buffer(flag):
     assert c.decode(att + ack + att) == []
     assert c.stats.bad_frames == 1 and c.stats.as_dict()["messages"] == {}
     assert [m.get_type() for m in c.decode(att)] == ["ATTITUDE"]
+
+
+@needs_native
+def test_the_scanner_refuses_bad_specs_and_survives_misuse():
+    """A spec it cannot frame is refused by name at construction; a Scanner never
+    initialised frames nothing itself (every frame goes back to the caller), and
+    bad arguments raise TypeError, never crash."""
+    make = lambda *a: a  # noqa: E731
+    S = NATIVE.Scanner
+    with pytest.raises(ValueError, match="code c"):
+        S([(30, 39, 4, "<4c", make)], 1, 1, False)  # char fields are not hot
+    with pytest.raises(ValueError, match="is 10 bytes, the spec says 28"):
+        S([(30, 39, 28, "<Ifh", make)], 1, 1, False)
+    with pytest.raises(ValueError, match="msgid 30"):
+        S([(30, 39, 4, "<I", "not callable")], 1, 1, False)
+    att = frame(common.MAVLink_attitude_message(7, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6))
+    bare = S.__new__(S)
+    assert bare.scan(att, 0, [], []) == (0, 0, 0, 0, 0, len(att))  # not hot here: handed back whole
+    with pytest.raises(TypeError):
+        bare.scan(att, 0, (), [])
