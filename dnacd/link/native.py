@@ -10,7 +10,8 @@ runs only when
   forces the pure step kernels: dnacd.control.kernels; or ``DNACD_PURE_FRAMING=1``,
   the framing alone, for measuring what it buys), and
 - its start-up self-test gives the Python loop's results on fixed traffic:
-  every hot message of the common dialect whole, zero-truncated, with NaN
+  every hot message of the common dialect (and of the ROSflight one where it
+  is generated) whole, zero-truncated, with NaN
   payloads, damaged, foreign, flagged signed, in MAVLink 1 framing, behind
   garbage, beside a message that is not hot and cut short, in datagrams and in
   a byte stream; and the encoder's bytes for the same messages.
@@ -48,13 +49,17 @@ def _traffic(dialect) -> tuple[list[bytes], list]:
     from pymavlink.generator.mavcrc import x25crc
 
     from dnacd.link.codec import FrameSink
-    from dnacd.link.fastcodec import hot_names
+    from dnacd.link.fastcodec import compilable, hot_names
 
     nan = struct.unpack("<f", struct.pack("<I", 0x7FA12345))[0]  # a signalling NaN with a payload
     by = {c.msgname: c for c in dialect.mavlink_map.values()}
+    hot = hot_names(dialect)
+    # one message that is not hot (it goes back to pymavlink between two scans): the lowest id without char fields
+    other = min((c for c in by.values() if c.msgname not in hot and compilable(c)), key=lambda c: c.id).msgname
+    names = hot + (other,)
     frames = []
     sent = []
-    for k, name in enumerate(hot_names(dialect) + ("COMMAND_ACK",)):
+    for k, name in enumerate(names):
         cls = by[name]
         lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
         for fill in (0, 1, 2):
@@ -62,7 +67,7 @@ def _traffic(dialect) -> tuple[list[bytes], list]:
             for name, ftype in zip(cls.fieldnames, cls.fieldtypes):
                 n = lengths[name]
                 v = (0.0 if fill == 0 else (nan if fill == 1 else -1.5e38)) if ftype.startswith(("float", "double")) \
-                    else (0 if fill == 0 else (1 if fill == 1 else 200))
+                    else (0 if fill == 0 else (1 if fill == 1 else (-100 if ftype.startswith("int") else 200)))
                 if fill == 1 and name == cls.ordered_fieldnames[-1]:
                     v = 0  # the payload's last field zero: MAVLink 2 cuts it off the wire
                 args.append([v] * n if n else v)
@@ -80,7 +85,7 @@ def _traffic(dialect) -> tuple[list[bytes], list]:
         if f[0] == 0xFD:  # flagged signed (a signature of zeros follows) or with an unknown flag, CRC made anew
             flagged = bytearray(f)
             flagged[2] = 0x01 if j % 2 else 0x04
-            cls = by[hot_names(dialect)[j // 3]] if j // 3 < len(hot_names(dialect)) else by["COMMAND_ACK"]
+            cls = by[names[j // 3]]
             c = x25crc(bytes(flagged[1:-2]))
             c.accumulate(bytes([cls.crc_extra]))
             flagged[-2:] = struct.pack("<H", c.crc)
@@ -94,6 +99,7 @@ def self_test(mod) -> str | None:
     """None when the C framing gives the pure loop's results on the fixed traffic; else what differed."""
     from pymavlink.dialects.v20 import common
 
+    from dnacd.link import dialects
     from dnacd.link.codec import Codec
 
     def view(m):
@@ -101,10 +107,24 @@ def self_test(mod) -> str | None:
                        for v in (getattr(m, n) for n in m.get_fieldnames()))
         return (m.get_type(), m.get_srcSystem(), m.get_srcComponent(), m.get_seq(), m.get_signed(), repr(fields))
 
-    traffic, sent = _traffic(common)
+    dialect_list = [common]
+    try:
+        dialect_list.append(dialects.load("rosflight"))
+    except dialects.DialectError:  # a common-dialect-only build: its links never frame ROSflight's messages
+        pass
+    for dialect in dialect_list:
+        problem = _compare(mod, dialect, view, Codec)
+        if problem is not None:
+            return f"{dialect.__name__.rsplit('.', 1)[-1]}: {problem}"
+    return None
+
+
+def _compare(mod, dialect, view, Codec) -> str | None:
+    """self_test's comparison in one dialect."""
+    traffic, sent = _traffic(dialect)
+    kw = dict(source_system=1, source_component=191, target_system=1, target_component=1, dialect=dialect)
     for datagram in (True, False):
-        codecs = [Codec(source_system=1, source_component=191, target_system=1, target_component=1,
-                        datagram=datagram, native=flag) for flag in (False, mod)]
+        codecs = [Codec(datagram=datagram, native=flag, **kw) for flag in (False, mod)]
         stream = traffic if datagram else [b"".join(traffic)[k:k + 37] for k in range(0, sum(map(len, traffic)), 37)]
         for buf in stream:
             got = [[view(m) for m in c.decode(buf)] for c in codecs]
@@ -113,8 +133,7 @@ def self_test(mod) -> str | None:
             st = [(c.stats.as_dict(), c.mav.signing.sig_count) for c in codecs]
             if st[0] != st[1]:
                 return f"counts after {buf.hex()}: {st[1]} != {st[0]}"
-    enc = [Codec(source_system=1, source_component=191, target_system=1, target_component=1, native=flag)
-           for flag in (False, mod)]
+    enc = [Codec(native=flag, **kw) for flag in (False, mod)]
     for cls, args in sent:
         frames = [c.pack(cls, args) for c in enc]
         if frames[0] != frames[1]:

@@ -67,6 +67,7 @@ def test_latency_smoke_fields(tmp_path):
     assert len(q) == 1001 and q == sorted(q) and q[0] > 0 and rec["samples"] == d["answered"]
     assert rec["unanswered"] == d["sent"] - d["answered"] and rec["p50_us"] == pytest.approx(d["p50_us"], abs=0.2)
     assert rec["command"].startswith("dnacd bench latency") and rec["controller"] == "dnac"
+    assert rec["framing"]["path"] == native.status()["path"] and rec["kernels"]["path"] in ("native", "pure")
     import numpy as np
 
     from sim_link.linkmodel import RecordedCompute, load_record

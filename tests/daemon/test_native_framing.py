@@ -82,10 +82,10 @@ def test_a_module_that_differs_fails_its_self_test(fresh_choice, monkeypatch):
         b = NATIVE.frame(payload, *args)
         return b[:-1] + bytes([b[-1] ^ 1])
     broken = types.SimpleNamespace(Scanner=NATIVE.Scanner, frame=frame_off_by_one)
-    assert native.self_test(broken).startswith("encode of ")
+    assert native.self_test(broken).startswith("common: encode of ")
     monkeypatch.setattr(native, "load", lambda: broken)
     assert native.module() is None
-    assert native.status()["reason"].startswith("native self-test failed: encode of ")
+    assert native.status()["reason"].startswith("native self-test failed: common: encode of ")
 
     class Deaf:  # frames like the real scanner but drops every message it accepts
         def __init__(self, *args):
@@ -93,7 +93,7 @@ def test_a_module_that_differs_fails_its_self_test(fresh_choice, monkeypatch):
 
         def scan(self, buf, i, out, seqs):
             return self.real.scan(buf, i, [], [])
-    assert native.self_test(types.SimpleNamespace(Scanner=Deaf, frame=NATIVE.frame)).startswith("decode of ")
+    assert native.self_test(types.SimpleNamespace(Scanner=Deaf, frame=NATIVE.frame)).startswith("common: decode of ")
 
 
 @needs_native

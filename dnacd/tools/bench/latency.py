@@ -144,7 +144,9 @@ def write_record(path, run: dict, machine: dict, command: str) -> dict:
     its compute time from, sim_link.linkmodel.RecordedCompute) as JSON:
     ``quantiles_us`` are RECORD_QUANTILES evenly spaced quantiles [us] of the
     answered samples' ATTITUDE -> offset latency at the bench vehicle (the
-    daemon's receive, step and send, plus UDP loopback both ways)."""
+    daemon's receive, step and send, plus UDP loopback both ways), with what
+    the daemon ran: its hot-path framing and step kernels (from its status) and
+    the environment that chose them (DNACD_PURE_PYTHON, DNACD_PURE_FRAMING)."""
     raw = np.asarray(run["_latency_us"], dtype=float)
     lat = raw[raw >= 0]  # -1 ns = unanswered (counted, not drawn from)
     if lat.size < 100:
@@ -157,6 +159,8 @@ def write_record(path, run: dict, machine: dict, command: str) -> dict:
         "rate_hz": run["rate_hz"], "controller": run["controller"], "telemetry": run["telemetry"],
         "sched": run["sched"], "samples": int(lat.size), "unanswered": int(raw.size - lat.size),
         "p50_us": round(float(np.quantile(lat, 0.5)), 1), "p99_us": round(float(np.quantile(lat, 0.99)), 1),
+        "framing": (run.get("daemon") or {}).get("framing"), "kernels": (run.get("daemon") or {}).get("kernels"),
+        "env": {k: os.environ[k] for k in RECORD_ENV if k in os.environ},
         "quantiles_us": [round(float(v), 1) for v in q],
     }
     Path(path).write_text(json.dumps(rec, indent=1) + "\n")
@@ -164,6 +168,7 @@ def write_record(path, run: dict, machine: dict, command: str) -> dict:
 
 
 SCHEDS = ("other", "fifo", "fifo-main")
+RECORD_ENV = ("DNACD_PURE_PYTHON", "DNACD_PURE_FRAMING", "DNACD_EVENT_LOOP")  # what a record says it ran under
 
 
 def demote_helpers(pid: int) -> int:
