@@ -49,19 +49,43 @@ class NumpyTrainerCore:
         for a in cfg.activations:
             _forward(a, np.zeros(1))  # an unknown name fails here, not mid-flight
         self.cfg = cfg
-        self.params: list[np.ndarray] = []
+        # The parameters, their gradients and Adam's moments each live in one flat
+        # array; the per-layer arrays are views into it. Adam's update is elementwise,
+        # so one pass over the flat arrays does, element by element, the same float
+        # operations as one pass per layer (the same bits), in a fifth of the numpy
+        # calls: the update was a third of a cycle, in per-call overhead.
+        shapes = [np.shape(a) for a in init_weights]
+        self._flat = np.zeros(sum(int(np.prod(s)) for s in shapes))
+        self._gflat = np.zeros_like(self._flat)
+        self.params = self._views(self._flat, shapes)
+        self._grads = self._views(self._gflat, shapes)
         self.set_weights(init_weights)
-        self._m = [np.zeros_like(p) for p in self.params]
-        self._v = [np.zeros_like(p) for p in self.params]
+        self._mflat = np.zeros_like(self._flat)
+        self._vflat = np.zeros_like(self._flat)
         self._step = 0
 
+    @staticmethod
+    def _views(flat: np.ndarray, shapes: list) -> list:
+        out, k = [], 0
+        for s in shapes:
+            n = int(np.prod(s))
+            out.append(flat[k:k + n].reshape(s))
+            k += n
+        return out
+
     def set_weights(self, flat: list) -> None:
-        self.params = [np.array(a, dtype=float) for a in flat]
+        if len(flat) != len(self.params) or any(np.shape(a) != p.shape for a, p in zip(flat, self.params)):
+            raise ValueError(f"weights of shapes {[np.shape(a) for a in flat]}, the net's are "
+                             f"{[p.shape for p in self.params]}")
+        for p, a in zip(self.params, flat):
+            p[...] = np.asarray(a, dtype=float)
 
     def get_weights(self) -> list:
         return [p.copy() for p in self.params]
 
     def _loss_and_grads(self, inp, off, tgt, W) -> tuple[float, list]:
+        """The batch's loss and its gradients, per layer (views into the core's
+        gradient buffer: valid until the next call)."""
         acts = self.cfg.activations
         ps = self.params
         hs = [inp]
@@ -80,25 +104,26 @@ class NumpyTrainerCore:
         loss = float(np.where(small, 0.5 * d * d / beta, ad - 0.5 * beta).sum() / n)
         g = np.where(small, d / beta, np.sign(d)) / n  # dL/dpred
         dh = g @ W.T
-        grads = [None] * len(ps)
+        grads = self._grads  # views into self._gflat, written in place
         for i in range(len(acts) - 1, -1, -1):
             dz = dh * _derivative(acts[i], zs[i], hs[i + 1])
-            grads[2 * i] = dz.T @ hs[i]
-            grads[2 * i + 1] = dz.sum(axis=0)
+            np.matmul(dz.T, hs[i], out=grads[2 * i])
+            np.sum(dz, axis=0, out=grads[2 * i + 1])
             if i:
                 dh = dz @ ps[2 * i]
         return loss, grads
 
     def _adam(self, grads: list) -> None:
+        """One Adam step of every parameter from the gradients in self._gflat (``grads`` are its views)."""
         self._step += 1
         t = float(self._step)
         step_size = self.cfg.lr / (1.0 - _BETA1 ** t)
         bc2_sqrt = (1.0 - _BETA2 ** t) ** 0.5
-        for p, g, m, v in zip(self.params, grads, self._m, self._v):
-            m += (1.0 - _BETA1) * (g - m)           # torch: exp_avg.lerp_(grad, 1 - beta1)
-            v *= _BETA2                              # exp_avg_sq.mul_(beta2)
-            v += (1.0 - _BETA2) * (g * g)            # .addcmul_(grad, grad, 1 - beta2)
-            p -= step_size * (m / (np.sqrt(v) / bc2_sqrt + _EPS))  # addcdiv_
+        p, g, m, v = self._flat, self._gflat, self._mflat, self._vflat
+        m += (1.0 - _BETA1) * (g - m)           # torch: exp_avg.lerp_(grad, 1 - beta1)
+        v *= _BETA2                              # exp_avg_sq.mul_(beta2)
+        v += (1.0 - _BETA2) * (g * g)            # .addcmul_(grad, grad, 1 - beta2)
+        p -= step_size * (m / (np.sqrt(v) / bc2_sqrt + _EPS))  # addcdiv_
 
     def train(self, job: TrainJob) -> TrainResult:
         t0 = time.perf_counter()

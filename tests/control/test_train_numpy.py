@@ -46,6 +46,7 @@ def test_gradient_matches_finite_differences():
     job = _job(np.random.default_rng(1), 0)
     W, inp, off, tgt = job.arrays()
     loss, grads = core._loss_and_grads(inp[:20], off[:20], tgt[:20], W)
+    grads = [g.copy() for g in grads]  # views into the core's gradient buffer, which the next call overwrites
     h = 1e-6
     for k, p in enumerate(core.params):
         for idx in list(np.ndindex(p.shape))[:6]:
@@ -56,6 +57,37 @@ def test_gradient_matches_finite_differences():
             down = core._loss_and_grads(inp[:20], off[:20], tgt[:20], W)[0]
             p[idx] = old
             assert grads[k][idx] == pytest.approx((up - down) / (2 * h), rel=1e-5, abs=1e-9), (k, idx)
+
+
+def test_the_flat_adam_step_is_the_per_layer_one_bit_for_bit():
+    """Adam runs once over one flat array of all parameters (fewer numpy calls); it must do,
+    element by element, what torch's per-parameter update (the loop below) does: the same bits."""
+    core = NumpyTrainerCore(TrainConfig(), FeatureNet(seed=4).get_weights())
+    rng = np.random.default_rng(3)
+    ps = [p.copy() for p in core.params]
+    ms = [np.zeros_like(p) for p in ps]
+    vs = [np.zeros_like(p) for p in ps]
+    lr, b1, b2, eps = core.cfg.lr, 0.9, 0.999, 1e-8
+    for t in range(1, 40):
+        for g in core._grads:  # hostile gradients too: huge, tiny, zero
+            g[...] = rng.normal(size=g.shape) * rng.choice([1e-300, 1e-8, 1.0, 1e150, 0.0])
+        step_size = lr / (1.0 - b1 ** t)
+        bc2_sqrt = (1.0 - b2 ** t) ** 0.5
+        for p, g, m, v in zip(ps, core._grads, ms, vs):  # the reference: one parameter at a time
+            m += (1.0 - b1) * (g - m)
+            v *= b2
+            v += (1.0 - b2) * (g * g)
+            p -= step_size * (m / (np.sqrt(v) / bc2_sqrt + eps))
+        core._adam(core._grads)
+        assert [p.tobytes() for p in core.params] == [p.tobytes() for p in ps], t
+
+
+def test_set_weights_names_a_wrong_shape():
+    core = NumpyTrainerCore(TrainConfig(), FeatureNet(seed=0).get_weights())
+    w = FeatureNet(seed=0).get_weights()
+    w[0] = np.zeros((4, 2))
+    with pytest.raises(ValueError, match=r"\(4, 2\)"):
+        core.set_weights(w)
 
 
 def test_outer_weights_are_held_fixed_and_one_cycle_is_25_steps():
