@@ -49,6 +49,7 @@ IDLE_WAKE_S = 0.05
 # timeout" test is already true when the timer fires.
 _DEADLINE_SLACK_S = 0.0002
 _HEARTBEAT_S = 1.0
+_HEARTBEAT_US = int(_HEARTBEAT_S * 1e6)
 _HEALTH_S = 0.1
 _NONE: tuple = ()
 
@@ -103,6 +104,7 @@ class DaemonCore:
         # shell wakes its timer and clears it.
         self.wake_early = False
         self._next_hb = 0.0
+        self._next_hb_fcu_us: int | None = None  # lockstep: the FCU time [us] of the next heartbeat
         self._next_health = 0.0
         self.hb_mono: float | None = None  # monotonic time [s] of the last HEARTBEAT
         self.armed = False
@@ -173,10 +175,15 @@ class DaemonCore:
         if (self._zero_left > 0 and not self._answer_every_step
                 and now_s - self._zero_last_s >= self._control_period_s):
             out.append(self._zero(self.vstate.t_us or 0, now_s))
+        # Lockstep, once samples flow: the heartbeat rides on the answers, one per second of
+        # FCU time (_lockstep_beat). Paced by the wall clock, its frame went on the link
+        # model's wire at a machine-speed-dependent sim time, between two ticks, and now and
+        # then pushed the next answer a period later (two runs of one flight parted).
         if now_s >= self._next_hb:
             self._next_hb = now_s + _HEARTBEAT_S
-            self.heartbeats_sent += 1
-            out.append(Beat(self.wd.state != CUT))
+            if not (self._answer_every_step and self._next_hb_fcu_us is not None):
+                self.heartbeats_sent += 1
+                out.append(Beat(self.wd.state != CUT))
         r = self._stream_request(now_s)
         if r is not None:
             out.append(r)
@@ -272,6 +279,7 @@ class DaemonCore:
                 # zero), else the vehicle's clock waits for it (a tumbling vehicle
                 # in a tuning trial stalled the run).
                 out.append(self._zero(t_own, now_s))
+                self._lockstep_beat(t_own, out)
             return out
         t_us = vs.t_us
         wd.attitude(now_s, t_us)  # before reboot(): it clears the one-shot causes
@@ -304,7 +312,19 @@ class DaemonCore:
             out.append(self._zero(t_us, now_s))
         if self._obs_on:
             self._observe_step(t_us, a)
+        if self._answer_every_step:
+            self._lockstep_beat(t_us, out)
         return out
+
+    def _lockstep_beat(self, t_us: int, out: list) -> None:
+        """Lockstep: a heartbeat after the answer to the first sample and then to
+        the first one each second of FCU time later (the wire order puts it behind
+        the offset it follows, never ahead of one)."""
+        nxt = self._next_hb_fcu_us
+        if nxt is None or t_us >= nxt or t_us < nxt - 2 * _HEARTBEAT_US:  # (or the FCU clock went back)
+            self._next_hb_fcu_us = t_us + _HEARTBEAT_US
+            self.heartbeats_sent += 1
+            out.append(Beat(self.wd.state != CUT))
 
     def _on_target(self, m: AttitudeTarget, now_s: float):
         if self.vstate.on_target(m.t_boot_ms, m.q, m.roll_rate, m.pitch_rate, m.yaw_rate, m.type_mask):

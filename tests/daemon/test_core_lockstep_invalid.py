@@ -87,3 +87,44 @@ def test_lockstep_cut_zeros_ride_on_the_samples_not_the_wall_clock():
     assert quiet == busy
     cut = [i for i, (_, zero, c) in enumerate(quiet) if c]
     assert len(cut) == 1 and all(z for _, z, _ in quiet[cut[0]:])  # cut once, zeros from then on
+
+
+def _beats(out) -> int:
+    from dnacd.core.samples import Beat
+    return sum(1 for c in out if isinstance(c, Beat))
+
+
+def test_lockstep_heartbeats_ride_on_the_answers_by_fcu_time():
+    """In lockstep, once samples flow, the heartbeat goes out behind the answer to
+    the first sample of each FCU second, never from the wall-clock timer: a frame
+    paced by the wall clock lands on the link model's wire at a machine-speed-
+    dependent sim time and can push the next answer a period later (two runs of one
+    flight parted, tests/daemon/test_e2e_watchdog_oscillation.py). Out of lockstep
+    the wall clock paces it, samples or not."""
+    for lockstep in (True, False):
+        core = _core(lockstep)
+        assert _beats(core.tick(0.0)) == 1  # start-up: before any sample, the wall clock
+        beats_on_samples = beats_on_ticks = 0
+        for k in range(1, 751):  # 3 s of FCU time at 250 Hz
+            out = _sample(core, k)
+            beats_on_samples += _beats(out)
+            if lockstep:
+                assert not _beats(out) or isinstance(out[0], Offset)  # behind the answer
+            core.end_step(1000)
+            # a slow machine: 0.37 s of wall clock between two samples
+            beats_on_ticks += _beats(core.tick(0.37 * k))
+        if lockstep:
+            assert beats_on_ticks == 0 and beats_on_samples == 3, (beats_on_samples, beats_on_ticks)
+        else:
+            assert beats_on_samples == 0 and beats_on_ticks > 200, (beats_on_samples, beats_on_ticks)
+
+
+def test_lockstep_invalid_samples_keep_the_heartbeat():
+    core = _core(True, zero_offsets=3)
+    beats = 0
+    for k in range(1, 600):
+        out = _sample(core, k, roll=math.nan)  # a tumbling vehicle, answered with zeros
+        beats += _beats(out)
+        core.end_step(1000)
+        core.tick(0.37 * k)
+    assert beats == 3  # FCU 4 ms .. 2.396 s: at 4 ms, 1.004 s and 2.004 s

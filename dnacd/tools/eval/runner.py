@@ -801,10 +801,11 @@ def run_one(spec: RunSpec, out: str | Path, *, wall_timeout_s: float | None = No
         # The link timing flown (sim_link's summary): sample -> applied delay in ms and control periods.
         "link_model_spec": spec.link_model_spec, "link_model": summary.get("link_model"),
         **link_delay_fields(summary.get("link_model")),
-        # Cuts during the flight: the last status taken while sim_link still ran
-        # (after it ends the daemon cuts on the silent link, which is not a result),
-        # with the firmware's own oscillation-guard trips (rosflight backend).
-        "cuts": flight_cuts(st.get("watchdog", {}).get("cuts", {}), summary),
+        # Cuts during the flight (flight_daemon_cuts: the final status, without what the
+        # silent link after the end adds), with the firmware's own oscillation-guard
+        # trips (rosflight backend).
+        "cuts": flight_cuts(flight_daemon_cuts(st.get("watchdog", {}).get("cuts", {}),
+                                               (final or {}).get("watchdog", {}).get("cuts")), summary),
         # The firmware's account of the offsets (rosflight backend; None on the Python autopilot).
         "fw_offset": fw_offset_fields(summary),
         # How close the flight came to each watchdog rule (docs/watchdog.md), same status.
@@ -827,6 +828,32 @@ def run_one(spec: RunSpec, out: str | Path, *, wall_timeout_s: float | None = No
 
 
 FW_GUARD_CUT = "fw_osc_guard"  # the cuts key of the firmware's oscillation-guard trips
+
+
+SILENT_LINK_CUTS = ("attitude_stale", "heartbeat_lost")  # the wall-clock rules: they fire on a link gone quiet
+
+
+def flight_daemon_cuts(polled: dict, final: dict | None) -> dict:
+    """The daemon's cuts {reason: count} in a flight, from the last status
+    polled while sim_link ran (every 0.5 s of wall time) and the final one, read
+    just after sim_link ended. The final status has every cut of the flight,
+    also one after the last poll (in lockstep a short flight may end between
+    two polls: the first poll then saw none of its cuts, and two runs of the
+    same flight disagreed on them); but after the end the link is silent, and
+    the wall-clock rules (SILENT_LINK_CUTS) may cut on that, which is not a
+    result. So: the final counts, except that a wall-clock rule keeps its count
+    of the last poll (the evaluation's daemon config sets their timeouts to
+    10 s and 60 s, far beyond any stall the runner lets a flight have; the
+    FCU-time rules are judged per sample and cannot fire on a silent link).
+    Without a final status, the polled one."""
+    if final is None:
+        return dict(polled or {})
+    out = {k: v for k, v in final.items() if k not in SILENT_LINK_CUTS}
+    for k in SILENT_LINK_CUTS:
+        n = (polled or {}).get(k, 0)
+        if n:
+            out[k] = n
+    return out
 
 
 def flight_cuts(daemon_cuts: dict, summary: dict) -> dict:
