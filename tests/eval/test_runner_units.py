@@ -267,3 +267,15 @@ def test_the_firmware_guard_trips_are_cuts_of_the_flight():
     assert not whattofly.clean([rec], 0)
     f = objective.Flight(seed=100, step=False, l2_deg=1.0, cuts=sum(rec["cuts"].values()))
     assert objective.judge([f])[1] is False
+
+
+def test_flight_daemon_cuts_takes_the_final_status_without_the_silent_link():
+    # a cut after the last poll (a short lockstep flight ending between two polls) counts
+    assert runner.flight_daemon_cuts({}, {"oscillation": 1}) == {"oscillation": 1}
+    assert runner.flight_daemon_cuts({"oscillation": 1}, {"oscillation": 2, "tracking": 1}) == \
+        {"oscillation": 2, "tracking": 1}
+    # what the wall-clock rules add after the end (sim_link has stopped) does not
+    assert runner.flight_daemon_cuts({}, {"attitude_stale": 1, "heartbeat_lost": 1}) == {}
+    assert runner.flight_daemon_cuts({"attitude_stale": 2}, {"attitude_stale": 3}) == {"attitude_stale": 2}
+    # no final status: the polled one
+    assert runner.flight_daemon_cuts({"saturation": 1}, None) == {"saturation": 1}

@@ -4,7 +4,11 @@ path's refactors must reproduce bit for bit (tests/control/test_golden_outputs.p
     python tests/data/golden/make_golden.py [--check]
 
 Made from the code at the hotpath2 branch point (d6893b9); regenerate only
-when an output change is intended, and say so in the commit.
+when an output change is intended, and say so in the commit. Since then only
+``core/*/sha256`` (the hash of every byte the core sends) changed, on purpose,
+in issue 21's sixth pass: in lockstep the heartbeat goes out by FCU time (7
+heartbeats over the trace instead of 6, at other places in the stream); the
+bytes without the heartbeats, and every offset, are the same as before.
 
 Two runs over one synthetic trace of N_SAMPLES samples at 400 Hz of FCU time
 (roll/pitch sweeps of several frequencies up to 0.5 rad, seeded noise, a
