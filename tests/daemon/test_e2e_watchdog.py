@@ -2,12 +2,14 @@
 
 One real-time run of the real daemon (dnac, process trainer) against the real
 sim_link with a fault timeline; each test checks its window: the cut's reason
-code, the first zero offset sent within one control period of the detection
-(daemon side, exact) and seen by the vehicle right after, exactly
+code, the first zero offset sent within one control period (and one GIL switch
+interval) of the detection (daemon side, wall clock) and answering the very sample
+of the detection (vehicle side, FCU clock, exact), exactly
 ``zero_offsets`` zeros and then nothing, and after the fault clears the
 authority ramping back from zero (|offset| <= authority x ramp fraction)."""
 
 import itertools
+import sys
 
 import pytest
 
@@ -79,8 +81,11 @@ def test_watchdog_rule_end_to_end(run, i):
     assert cuts, f"no cut in [{start}, {latest}] s; history {hist}"
     c = cuts[0]
     assert c["reason"] == reason, (c, hist)
-    # Daemon side (exact): the first zero offset left within one control period of the detection.
-    assert c["zero_sent_unix_s"] - c["detected_unix_s"] < PERIOD_S
+    # Daemon side (wall clock): the first zero offset left within one control period of the
+    # detection, plus one GIL switch interval: between the two stamps another thread of the
+    # daemon (the flight record's writer, the trainer's sender and receiver) may hold the interpreter that long
+    # on a loaded box (CI once saw 4.6 ms at a 4 ms period). The exact check is the FCU-clock one below.
+    assert c["zero_sent_unix_s"] - c["detected_unix_s"] < PERIOD_S + sys.getswitchinterval()
     # Vehicle side, on the FCU clock (robust to stalls of this shared test box): the
     # first zero answers the very sample at which the cut was detected (or, when no
     # sample arrives, the last one), so no later sample got a non-zero offset.
