@@ -389,15 +389,7 @@ class FastParser:
                 t = h.unpack(bytes(buf[start + hl:pend]) + h.pad[mlen])
             seqs.append(seq)
             out.append(h.M._make(seq, src, comp, sig_ok, t))
-        bad += self._keep(buf, i, n)
-        if slow is not None:
-            crc_err += slow[_CRC]
-            bad += slow[_BAD]
-            foreign += slow[_FOREIGN]
-            sig_rej += slow[_SIG]
-        if crc_err or bad or foreign or sig_rej or seqs:
-            return out, (crc_err, bad, foreign, sig_rej, seqs)
-        return out, None
+        return self._result(buf, i, out, seqs, crc_err, bad, foreign, sig_rej, slow)
 
     def _parse_native(self, data):
         """parse() by the C scanner (a link without a signing key; same results)."""
@@ -408,7 +400,7 @@ class FastParser:
         i, crc_err, bad, foreign, signed, end = scan(buf, 0, out, seqs)
         if signed:
             self.mav.signing.sig_count += signed
-        sig_rej = 0
+        slow = None
         if end >= 0:
             slow = [0, 0, 0, 0]
             while end >= 0:  # a frame that is not hot, from i to end: pymavlink's decode, then scan on
@@ -421,11 +413,18 @@ class FastParser:
                 foreign += f
                 if signed:
                     self.mav.signing.sig_count += signed
+        return self._result(buf, i, out, seqs, crc_err, bad, foreign, 0, slow)
+
+    def _result(self, buf, i: int, out: list, seqs: list, crc_err: int, bad: int, foreign: int, sig_rej: int,
+                slow: list | None):
+        """parse()'s return, both paths: the bytes from i kept (_keep), the rejections of
+        the messages that are not hot (``slow``, _take_other's counts) added."""
+        bad += self._keep(buf, i, len(buf))
+        if slow is not None:
             crc_err += slow[_CRC]
             bad += slow[_BAD]
             foreign += slow[_FOREIGN]
             sig_rej += slow[_SIG]
-        bad += self._keep(buf, i, len(buf))
         if crc_err or bad or foreign or sig_rej or seqs:
             return out, (crc_err, bad, foreign, sig_rej, seqs)
         return out, None

@@ -28,10 +28,19 @@ import logging
 import os
 import struct
 
-__all__ = ["ENV_PURE", "ENV_PURE_FRAMING", "load", "module", "self_test", "status"]
+__all__ = ["ENV_PURE", "ENV_PURE_FRAMING", "FRAMINGS", "framing_env", "load", "module", "self_test", "status"]
 
 ENV_PURE = "DNACD_PURE_PYTHON"  # "1": the pure-Python paths, whatever is built
 ENV_PURE_FRAMING = "DNACD_PURE_FRAMING"  # "1": the pure framing only (the step kernels as chosen)
+FRAMINGS = ("native", "pure")  # what a measurement asks of a daemon: the run-time choice, or the Python loop
+
+
+def framing_env(framing: str) -> dict:
+    """The environment that gives a daemon ``framing`` ("pure" forces the Python
+    loop, "native" leaves the run-time choice); ValueError naming anything else."""
+    if framing not in FRAMINGS:
+        raise ValueError(f"framing {framing!r}: must be one of {', '.join(FRAMINGS)}")
+    return {ENV_PURE_FRAMING: "1" if framing == "pure" else "0"}
 
 _log = logging.getLogger("dnacd.link.native")
 _choice: tuple | None = None  # (module or None, reason)

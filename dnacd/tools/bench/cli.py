@@ -183,11 +183,11 @@ def parse_variant(text: str) -> tuple[str, dict, float | None, str | None, dict]
             event_loop = v
             continue
         if key == "framing":
-            from dnacd.link.native import ENV_PURE_FRAMING
+            from dnacd.link.native import FRAMINGS, framing_env
             v = value.strip().strip('"')
-            if v not in ("pure", "native"):
-                raise ValueError(f"--variant {text!r}: framing={value!r} must be pure or native")
-            env[ENV_PURE_FRAMING] = "1" if v == "pure" else "0"
+            if v not in FRAMINGS:
+                raise ValueError(f"--variant {text!r}: framing={value!r} must be one of {', '.join(FRAMINGS)}")
+            env.update(framing_env(v))
             continue
         try:
             dotted, v = parse_override(item)
@@ -526,9 +526,8 @@ def cmd_split(args) -> int:
 
     require("ground", "dnacd bench split (CPU readings)", ("psutil",))
     from dnacd.tools.bench.latency import BenchError
+    from dnacd.link.native import FRAMINGS
     from dnacd.tools.bench.split import fit_two_rates, run_callgrind, run_split
-
-    from dnacd.tools.bench.split import FRAMINGS
 
     frs = [f.strip() for f in args.framings.split(",") if f.strip()]
     if not frs or any(f not in FRAMINGS for f in frs):

@@ -153,21 +153,16 @@ def _answered(wd: Path) -> int:
     return int((np.load(wd / "vehicle.npz")["latency_ns"] >= 0).sum())
 
 
-FRAMINGS = ("native", "pure")  # the daemon's hot-path framing: the run-time choice, or the Python loop
-
-
 def _tag(target: str, controller: str, framing: str = "native") -> str:
     """The companion's name in the figures (and its run directory's)."""
     return target if target == "echo" else f"dnacd-{controller}" + ("-pyframe" if framing == "pure" else "")
 
 
 def _framing_env(target: str, framing: str) -> dict:
-    """The daemon's environment for its framing: "pure" forces the Python loop, "native" leaves the run-time choice."""
-    from dnacd.link.native import ENV_PURE_FRAMING
+    """The companion's environment for its framing (dnacd.link.native.framing_env; the echo has none)."""
+    from dnacd.link.native import framing_env
 
-    if framing not in FRAMINGS:
-        raise ValueError(f"framing {framing!r}: must be one of {', '.join(FRAMINGS)}")
-    return {ENV_PURE_FRAMING: "1" if framing == "pure" else "0"} if target != "echo" else {}
+    return framing_env(framing) if target != "echo" else {}
 
 
 def run_split(target: str, rate_hz: float, duration_s: float, workdir: Path, *, controller: str = "dnac",
